@@ -102,7 +102,8 @@ def render_sequence(out: str | Path, opts: SynthOptions, force: bool = False,
         bar = None
         if progress:
             from tqdm import tqdm
-            bar = tqdm(total=n, desc=f"render {world['name']}", unit="frame")
+            bar = tqdm(total=n, desc=f"render {world['name']}", unit="frame", mininterval=0.5,
+                       disable=None)
         t0 = time.perf_counter()
         ts, Ps, lap_idx = [], [], []
         for i, lap, T, left, right, depth, t in render_frames(opts, bar):

@@ -1,0 +1,175 @@
+"""``vslam`` command line: argument parsing only; every command calls the library."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .errors import VslamError
+
+
+# ---------------------------------------------------------------------------------------------
+def cmd_synth(args) -> int:
+    from .synth import SynthOptions, render_sequence
+    opts = SynthOptions(world=args.world, laps=args.laps, seed=args.seed, fps=args.fps,
+                        speed=args.speed, lap_offset=args.lap_offset, width=args.width,
+                        height=args.height, baseline=args.baseline, max_frames=args.max_frames,
+                        lighting_change=not args.no_lighting_change,
+                        moved_objects=not args.no_moved_objects, doors=not args.no_doors,
+                        noise=args.noise, kitti=args.kitti, nthreads=args.threads)
+    if args.laps < 1:
+        raise VslamError("--laps must be at least 1")
+    if args.fps <= 0 or args.speed <= 0:
+        raise VslamError("--fps and --speed must be positive")
+    res = render_sequence(args.out, opts, force=args.force, progress=not args.quiet)
+    print(f"wrote {res['frames']} frames ({res['laps']} laps) to {res['out']} "
+          f"at {res['fps']:.1f} frames/s")
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from . import metrics
+    from .fileio import write_json
+    from .io.trajectory import read_trajectory
+    from .plotting import plot_trajectory_errors
+    est = read_trajectory(args.est, args.format)
+    ref = read_trajectory(args.gt, args.gt_format or args.format)
+    res, aligned, ref_m = metrics.ate(est, ref, args.align, args.max_diff)
+    out = dict(estimate=str(args.est), reference=str(args.gt), ate=res.to_dict())
+    rows = [("ATE rmse [m]", res.stats["rmse"]), ("ATE mean [m]", res.stats["mean"]),
+            ("ATE median [m]", res.stats["median"]), ("ATE max [m]", res.stats["max"])]
+    try:
+        rt = metrics.rpe(est, ref, args.rpe_delta, args.rpe_unit, "trans", max_diff=args.max_diff)
+        rr = metrics.rpe(est, ref, args.rpe_delta, args.rpe_unit, "rot", max_diff=args.max_diff)
+        out["rpe_trans"], out["rpe_rot"] = rt.to_dict(), rr.to_dict()
+        rows += [(f"RPE trans rmse [m / {args.rpe_delta:g} {args.rpe_unit}]", rt.stats["rmse"]),
+                 (f"RPE rot rmse [deg / {args.rpe_delta:g} {args.rpe_unit}]", rr.stats["rmse"])]
+    except VslamError as e:
+        out["rpe_trans"] = out["rpe_rot"] = dict(error=str(e))
+    lengths = [float(x) for x in args.kitti_lengths.split(",")] if args.kitti_lengths else None
+    if lengths is None:
+        total = ref_m.path_length()
+        lengths = list(metrics.KITTI_LENGTHS) if total > 800 else \
+            [round(total * f / 8, 3) for f in range(1, 6)]
+    kit = metrics.kitti_odometry(est, ref, lengths, args.kitti_step, args.max_diff)
+    out["kitti"] = kit
+    rows += [("KITTI t_err [%]", kit["t_err_percent"]), ("KITTI r_err [deg/m]",
+                                                         kit["r_err_deg_per_m"])]
+    outdir = Path(args.out)
+    outdir.mkdir(parents=True, exist_ok=True)
+    write_json(outdir / "metrics.json", out)
+    plot_trajectory_errors(outdir / "trajectory_error.png", ref_m.positions, aligned.positions,
+                           res.errors, ref_m.distances(),
+                           f"ATE ({args.align}) rmse {res.stats['rmse']:.4f} m")
+    w = max(len(r[0]) for r in rows)
+    print(f"{'metric':<{w}}  value")
+    for name, val in rows:
+        print(f"{name:<{w}}  {val:.6g}")
+    print(f"pairs: {res.stats['n']}; wrote {outdir / 'metrics.json'} and "
+          f"{outdir / 'trajectory_error.png'}")
+    return 0
+
+
+def cmd_info(args) -> int:
+    from .io.sequence import open_sequence
+    seq = open_sequence(args.seq, settings=args.settings)
+    d = seq.describe()
+    if args.json:
+        print(json.dumps(d, indent=2, default=float))
+    else:
+        c = seq.camera
+        print(f"{d['kind']} sequence {d['path']}: {d['frames']} frames, {d['duration_s']:.2f} s")
+        print(f"camera {c.width}x{c.height} fx={c.fx:.3f} fy={c.fy:.3f} cx={c.cx:.3f} "
+              f"cy={c.cy:.3f} baseline={'none' if c.baseline is None else f'{c.baseline:.4f} m'}")
+        print(f"ground truth for {d['ground_truth_frames']} frames"
+              + (f"; {d['laps']} laps" if d["laps"] else ""))
+    if args.write_settings:
+        from .camera import write_orbslam_settings
+        write_orbslam_settings(seq.camera, args.write_settings)
+        print(f"wrote ORB-SLAM2 settings {args.write_settings}")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="vslam", description="Stereo visual SLAM toolkit "
+                                "(GEN-SLAM): sequences, metrics, the built-in renderer.")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    s = sub.add_parser("synth", help="render a multi-lap indoor sequence (native format)",
+                       description="Render stereo RGB, metric depth and ground truth of a "
+                       "built-in indoor world driven for several laps.")
+    from .synth.world import available_worlds
+    s.add_argument("--out", required=True, help="output sequence folder")
+    s.add_argument("--world", default="living_room",
+                   help=f"world name ({', '.join(available_worlds())}) or a world YAML file")
+    s.add_argument("--laps", type=int, default=3)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--fps", type=float, default=15.0)
+    s.add_argument("--speed", type=float, default=0.6, help="speed on straights, m/s")
+    s.add_argument("--lap-offset", type=float, default=0.5,
+                   help="sideways offset amplitude between laps, m")
+    s.add_argument("--width", type=int, default=640)
+    s.add_argument("--height", type=int, default=480)
+    s.add_argument("--baseline", type=float, default=0.12, help="stereo baseline, m")
+    s.add_argument("--max-frames", type=int, default=None)
+    s.add_argument("--noise", type=float, default=1.0, help="sensor noise scale (0 = none)")
+    s.add_argument("--no-lighting-change", action="store_true")
+    s.add_argument("--no-moved-objects", action="store_true")
+    s.add_argument("--no-doors", action="store_true", help="keep doors as written")
+    s.add_argument("--kitti", action="store_true",
+                   help="also write the KITTI odometry layout in OUT/kitti")
+    s.add_argument("--threads", type=int, default=0, help="ray-casting threads (0 = all)")
+    s.add_argument("--force", action="store_true", help="replace OUT if it exists")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_synth)
+
+    e = sub.add_parser("eval", help="compare a trajectory with ground truth (ATE, RPE, KITTI)",
+                       description="ATE after Umeyama alignment, RPE and the KITTI odometry "
+                       "metric; writes metrics.json and trajectory_error.png.")
+    e.add_argument("est", help="estimated trajectory file")
+    e.add_argument("gt", help="ground-truth trajectory file")
+    e.add_argument("--format", choices=["tum", "kitti", "euroc"], default=None,
+                   help="file format (default: guessed from the file)")
+    e.add_argument("--gt-format", choices=["tum", "kitti", "euroc"], default=None)
+    e.add_argument("--align", choices=["se3", "sim3", "none"], default="se3")
+    e.add_argument("--max-diff", type=float, default=0.01,
+                   help="max timestamp difference for association, s")
+    e.add_argument("--rpe-delta", type=float, default=1.0)
+    e.add_argument("--rpe-unit", choices=["frames", "m"], default="frames")
+    e.add_argument("--kitti-lengths", default=None,
+                   help="comma-separated segment lengths in m (default 100..800, or fractions "
+                   "of a shorter path)")
+    e.add_argument("--kitti-step", type=int, default=10)
+    e.add_argument("--out", required=True, help="output folder")
+    e.set_defaults(func=cmd_eval)
+
+    i = sub.add_parser("info", help="describe a sequence folder (any supported kind)")
+    i.add_argument("seq")
+    i.add_argument("--settings", default=None, help="ORB-SLAM2 settings YAML to use as camera")
+    i.add_argument("--json", action="store_true")
+    i.add_argument("--write-settings", default=None, metavar="YAML",
+                   help="write the camera as an ORB-SLAM2 settings file")
+    i.set_defaults(func=cmd_info)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        return args.func(args)
+    except VslamError as e:
+        print(f"vslam {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
