@@ -54,7 +54,10 @@ def rotation_angle(R: np.ndarray) -> np.ndarray:
     """Angle (rad) of one rotation or a stack, robust near 0 and π."""
     R = np.asarray(R)
     c = (np.trace(R, axis1=-2, axis2=-1) - 1.0) * 0.5
-    return np.arccos(np.clip(c, -1.0, 1.0))
+    w = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
+                  R[..., 1, 0] - R[..., 0, 1]], axis=-1)
+    s = 0.5 * np.linalg.norm(w, axis=-1)
+    return np.arctan2(s, c)  # accurate for small angles too, unlike arccos
 
 
 def interpolate_poses(times: np.ndarray, poses: np.ndarray, query: np.ndarray) -> np.ndarray:

@@ -271,6 +271,8 @@ class KittiSequence(ImagePairSequence):
             raise CalibrationError(f"{path / 'calib.txt'}: {pl} missing")
         Pl = calib[pl]
         fx, fy, cx, cy = Pl[0, 0], Pl[1, 1], Pl[0, 2], Pl[1, 2]
+        if not fx > 0:
+            raise CalibrationError(f"{path / 'calib.txt'}: degenerate focal length in {pl}")
         baseline = None
         if right is not None:
             if pr not in calib:
@@ -419,7 +421,7 @@ class EurocSequence(ImagePairSequence):
             j = np.clip(j, 1, len(traj.timestamps) - 1)
             gap = traj.timestamps[j] - traj.timestamps[j - 1]
             for k, i in enumerate(np.nonzero(inside)[0]):
-                if gap[k] < 0.05:
+                if gap[k] <= 0.11:  # no interpolation across gaps in GT (EuRoC GT: 20-200 Hz)
                     out[i] = interp[k]
         return out
 
