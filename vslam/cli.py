@@ -71,6 +71,30 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def cmd_depth(args) -> int:
+    from .dense import run_depth
+    from .io.sequence import open_sequence
+    from .stereo import StereoParams
+    if args.num_disparities % 16 or args.num_disparities <= 0:
+        raise VslamError("--num-disparities must be a positive multiple of 16")
+    seq = open_sequence(args.seq, settings=args.settings)
+    p = StereoParams(num_disparities=args.num_disparities, block_size=args.block_size,
+                     wls=args.wls, min_depth=args.min_depth, max_depth=args.max_depth)
+    s = run_depth(seq, args.out, fill=args.fill, every=args.every, max_frames=args.max_frames,
+                  params=p, force=args.force, progress=not args.quiet)
+    print(f"{s['frames']} frames: density {s['density_raw']:.3f} raw"
+          + (f" -> {s['density_filled']:.3f} filled" if s.get("density_filled") is not None else "")
+          + f"; stereo {s['stereo_s'] * 1000:.0f} ms"
+          + (f", fill {s['fill_s']:.2f} s per frame" if s.get("fill_s") else ""))
+    for key in ("raw_vs_truth", "filled_vs_truth"):
+        if key in s:
+            e = s[key]
+            print(f"{key.replace('_', ' ')}: rmse {e['rmse']:.4f} m, abs rel {e['abs_rel']:.4f}, "
+                  f"delta<1.25 {e['a1']:.4f}, coverage {e['coverage']:.3f}")
+    print(f"wrote {args.out}/stats.json")
+    return 0
+
+
 def cmd_info(args) -> int:
     from .io.sequence import open_sequence
     seq = open_sequence(args.seq, settings=args.settings)
@@ -144,6 +168,26 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--kitti-step", type=int, default=10)
     e.add_argument("--out", required=True, help="output folder")
     e.set_defaults(func=cmd_eval)
+
+    dp = sub.add_parser("depth", help="dense stereo depth with Levin hole filling",
+                        description="SGBM stereo depth (left-right checked), holes filled by "
+                        "colorization as the NYU toolbox does; uint16 mm PNG + float32 npy per "
+                        "frame, previews and stats.json.")
+    dp.add_argument("seq")
+    dp.add_argument("--out", required=True)
+    dp.add_argument("--fill", action=argparse.BooleanOptionalAction, default=True,
+                    help="fill holes (default) or keep the raw stereo depth only")
+    dp.add_argument("--every", type=int, default=1, help="process every N-th frame")
+    dp.add_argument("--max-frames", type=int, default=None)
+    dp.add_argument("--num-disparities", type=int, default=128)
+    dp.add_argument("--block-size", type=int, default=5)
+    dp.add_argument("--wls", action="store_true", help="WLS-filter the disparity")
+    dp.add_argument("--min-depth", type=float, default=0.1)
+    dp.add_argument("--max-depth", type=float, default=20.0)
+    dp.add_argument("--settings", default=None, help="ORB-SLAM2 settings YAML to use as camera")
+    dp.add_argument("--force", action="store_true")
+    dp.add_argument("--quiet", action="store_true")
+    dp.set_defaults(func=cmd_depth)
 
     i = sub.add_parser("info", help="describe a sequence folder (any supported kind)")
     i.add_argument("seq")

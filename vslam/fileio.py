@@ -72,3 +72,28 @@ def save_figure(fig, path, dpi: int = 110) -> None:
     path = Path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png", bbox_inches="tight")
+
+
+@contextlib.contextmanager
+def atomic_dir(out: str | os.PathLike, force: bool = False):
+    """Yield a temporary folder beside ``out`` that replaces ``out`` only when the block succeeds.
+
+    An existing non-empty ``out`` is refused unless ``force``; on error nothing is left behind.
+    """
+    import shutil
+
+    from .errors import VslamError
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
+        raise VslamError(f"{out}: exists and is not empty (use --force to replace it)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        yield tmp
+        os.chmod(tmp, 0o777 & ~_UMASK)
+        if out.exists():
+            shutil.rmtree(out) if out.is_dir() else out.unlink()
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

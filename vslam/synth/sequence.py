@@ -1,9 +1,6 @@
 """Render a whole multi-lap sequence of a world into the native format."""
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -11,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import StereoCamera
-from ..errors import VslamError
+from ..fileio import atomic_dir
 from ..geometry import inv_pose
 from ..io.native import NativeWriter
 from ..io.trajectory import Trajectory
@@ -87,13 +84,8 @@ def render_frames(opts: SynthOptions, progress=None):
 def render_sequence(out: str | Path, opts: SynthOptions, force: bool = False,
                     progress: bool = True) -> dict:
     """Render into ``out`` atomically (a temporary folder renamed at the end)."""
-    out = Path(out)
-    if out.exists() and any(out.iterdir()) and not force:
-        raise VslamError(f"{out}: exists and is not empty (use --force to replace it)")
     world = load_world(opts.world)  # fail early on an unknown world
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+    with atomic_dir(out, force) as tmp:
         cam = opts.camera()
         writer = NativeWriter(tmp, cam, kitti=opts.kitti)
         _, poses_all, laps_all, route = drive(world, opts.laps, opts.fps, opts.speed,
@@ -122,11 +114,5 @@ def render_sequence(out: str | Path, opts: SynthOptions, force: bool = False,
                     T_world_gt=T_world_gt.tolist(), options=asdict(opts),
                     render_seconds=round(elapsed, 3))
         writer.finish(gt, np.array(lap_idx), meta)
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return dict(out=str(out), frames=len(ts), laps=int(max(lap_idx)) + 1,
                 seconds=elapsed, fps=len(ts) / max(elapsed, 1e-9))
