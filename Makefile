@@ -29,11 +29,14 @@ demo: setup
 	$(VENV)/bin/vslam synth --world living_room --laps 2 --fps 10 --kitti --force --out $(DEMO)/living_room
 	$(VENV)/bin/vslam info $(DEMO)/living_room
 	$(VENV)/bin/vslam eval $(DEMO)/living_room/poses.txt $(DEMO)/living_room/poses.txt --out $(DEMO)/eval_gt_vs_gt
+	$(VENV)/bin/vslam depth $(DEMO)/living_room --out $(DEMO)/depth --every 50 --force
 	$(PY) tools/make_strip.py --sequence $(DEMO)/living_room --out $(DEMO)/strip.png
 	@echo "demo done: see $(DEMO)/"
 
 bench: setup
 	$(PY) tools/bench_synth.py --out bench_out
+	$(PY) tools/bench_stereo.py --out bench_out
+	$(PY) tools/bench_holefill.py --out bench_out
 
 clean:
 	rm -rf $(DEMO) bench_out .pytest_cache
