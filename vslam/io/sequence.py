@@ -323,7 +323,8 @@ def _euroc_sensor(path: Path):
     return K, dist, (w, h), T
 
 
-def _read_euroc_csv(path: Path) -> tuple[np.ndarray, list[str]]:
+def _read_image_list(path: Path, sep: str | None, stamp=float, layout="timestamp filename"):
+    """An image index file: one 'timestamp<sep>filename' per line, '#' comments."""
     if not path.is_file():
         raise SequenceError(f"{path}: missing")
     stamps, names = [], []
@@ -331,15 +332,20 @@ def _read_euroc_csv(path: Path) -> tuple[np.ndarray, list[str]]:
         s = line.strip()
         if not s or s.startswith("#"):
             continue
-        parts = [p.strip() for p in s.split(",")]
+        parts = [p.strip() for p in s.split(sep)]
         try:
-            stamps.append(int(parts[0]))
+            stamps.append(stamp(parts[0]))
             names.append(parts[1])
         except (ValueError, IndexError):
-            raise SequenceError(f"{path}:{ln}: expected 'timestamp,filename'") from None
+            raise SequenceError(f"{path}:{ln}: expected '{layout}'") from None
     if not names:
         raise SequenceError(f"{path}: no images")
-    return np.array(stamps, dtype=np.int64), names
+    return np.array(stamps), names
+
+
+def _read_euroc_csv(path: Path) -> tuple[np.ndarray, list[str]]:
+    st, names = _read_image_list(path, ",", int, "timestamp,filename")
+    return st.astype(np.int64), names
 
 
 class EurocSequence(ImagePairSequence):
@@ -442,22 +448,7 @@ TUM_CAMERAS = {  # TUM RGB-D's published (ROS default) intrinsics per camera
 
 
 def _read_tum_list(path: Path):
-    if not path.is_file():
-        raise SequenceError(f"{path}: missing")
-    stamps, names = [], []
-    for ln, line in enumerate(path.read_text().splitlines(), 1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
-        parts = s.split()
-        try:
-            stamps.append(float(parts[0]))
-            names.append(parts[1])
-        except (ValueError, IndexError):
-            raise SequenceError(f"{path}:{ln}: expected 'timestamp filename'") from None
-    if not names:
-        raise SequenceError(f"{path}: no images")
-    return np.array(stamps), names
+    return _read_image_list(path, None, float)
 
 
 class TumRgbdSequence(ImagePairSequence):
