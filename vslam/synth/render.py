@@ -74,6 +74,10 @@ class Renderer:
         u, v = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
         self._X = ((u - camera.cx) / camera.fx).reshape(-1).astype(np.float32)
         self._Y = ((v - camera.cy) / camera.fy).reshape(-1).astype(np.float32)
+        self._k3 = np.ones((3, 3), np.uint8)
+        grid = np.arange(W * H).reshape(H, W)
+        self._sub = np.ascontiguousarray(grid[::2, ::2]).reshape(-1)
+        self._sub_shape = grid[::2, ::2].shape
         self._dd = self._X * self._X + self._Y * self._Y + 1.0  # |ray|², the same in any pose
         r2 = ((u - W / 2) ** 2 + (v - H / 2) ** 2) / ((W / 2) ** 2 + (H / 2) ** 2)
         self.vignette = (1.0 - 0.35 * r2 - 0.1 * r2 * r2).astype(np.float32)
@@ -202,9 +206,9 @@ class Renderer:
     def _furniture_mask(self, T_wc: np.ndarray) -> np.ndarray:
         cam = self.camera
         W, H = cam.width, cam.height
-        mask = np.zeros((H, W), bool)
+        mask = np.zeros((H, W), np.uint8)
         if len(self.box_corners) == 0:
-            return mask
+            return mask.astype(bool)
         R, c = T_wc[:3, :3], T_wc[:3, 3]
         pc = (self.box_corners - c) @ R  # (B, 8, 3) camera frame
         z = pc[..., 2]
@@ -222,15 +226,15 @@ class Renderer:
                 w = (near - b_[..., 2]) / (f_[..., 2] - b_[..., 2])
                 cut = b_ + (f_ - b_) * w[..., None]
                 pts = np.concatenate([front, cut.reshape(-1, 3)])
-            uv_x = cam.fx * pts[:, 0] / pts[:, 2] + cam.cx
-            uv_y = cam.fy * pts[:, 1] / pts[:, 2] + cam.cy
-            x0 = max(int(math.floor(uv_x.min())) - 1, 0)
-            x1 = min(int(math.ceil(uv_x.max())) + 2, W)
-            y0 = max(int(math.floor(uv_y.min())) - 1, 0)
-            y1 = min(int(math.ceil(uv_y.max())) + 2, H)
-            if x0 < x1 and y0 < y1:
-                mask[y0:y1, x0:x1] = True
-        return mask
+            uv = np.stack([cam.fx * pts[:, 0] / pts[:, 2] + cam.cx,
+                           cam.fy * pts[:, 1] / pts[:, 2] + cam.cy], axis=1)
+            if (uv.max(0) < -2).any() or uv[:, 0].min() > W + 2 or uv[:, 1].min() > H + 2:
+                continue
+            # A convex box projects to the convex hull of its (clipped) corners.
+            hull = cv2.convexHull(np.clip(np.round(uv), -1e5, 1e5).astype(np.int32))
+            cv2.fillConvexPoly(mask, hull, 1)
+        # one pixel of margin: pixels the hull's rasterisation only grazes are cast too
+        return cv2.dilate(mask, self._k3).astype(bool)
 
     def cast(self, T_wc: np.ndarray):
         """Per pixel: depth along the optical axis (m), the face hit, and the ray directions
@@ -266,11 +270,11 @@ class Renderer:
         return t, face, d, c
 
     # -- shading ---------------------------------------------------------------------------
-    def shade(self, t, face, d, c) -> list[np.ndarray]:
-        """Linear radiance (three H·W channels) of the surfaces hit.
+    def shade(self, t, face, d, c) -> np.ndarray:
+        """Linear radiance (H×W×3) of the surfaces hit.
 
-        Everything is written per pixel as t·(ray · face vector) + per-face constant, so the
-        heavy arrays stay one-dimensional float32."""
+        Texture coordinates are written per pixel as t·(ray · face vector) + a per-face
+        constant, so the heavy arrays stay one-dimensional float32."""
         dx, dy, dz = d
         fu, fv, fo, fn = self.face_u, self.face_v, self.face_origin, self.face_normal
 
@@ -295,27 +299,31 @@ class Renderer:
         mx = take(self.key_x, key) + u * size
         my = take(self.key_y, key) + v * size
         albedo = _sample(self.atlas_all, mx, my)
-        nd = along(fn)
-        sign = np.where(nd > 0, np.float32(-1.0), np.float32(1.0))  # normals face the camera
-        nc = (fn * c).sum(1).astype(np.float32)
-        light = [np.full(t.shape, self.ambient * L, np.float32) for L in (1.0, 1.0, 1.0)]
+        # Lambert lighting varies slowly: evaluate it on every other pixel and interpolate.
+        H, W = self.camera.height, self.camera.width
+        sub = self._sub
+        fs, ts = face[sub], t[sub]
+        sx, sy, sz = dx[sub], dy[sub], dz[sub]
+        n0, n1, n2 = (take(np.ascontiguousarray(fn[:, k]), fs) for k in range(3))
+        sign = np.where(sx * n0 + sy * n1 + sz * n2 > 0, np.float32(-1), np.float32(1))
+        px, py, pz = c[0] + ts * sx, c[1] + ts * sy, c[2] + ts * sz
+        light = np.full((len(ts), 3), self.ambient, np.float32)
         for L in self.lights:
-            lc = (L["at"] - c).astype(np.float32)
-            q = lc[0] * dx + lc[1] * dy + lc[2] * dz
-            dist2 = np.float32(lc @ lc) - 2 * t * q + t * t * self._dd
-            a = (fn @ L["at"]).astype(np.float32) - nc  # n · (L - c) per face
-            ndl = (take(a, face) - t * nd) * sign
-            lam = np.maximum(ndl, 0) / np.sqrt(np.maximum(dist2, 1e-9))
-            w = lam * (np.float32(L["intensity"]) / (1.0 + dist2 / np.float32(L["falloff"] ** 2)))
-            for k in range(3):
-                light[k] += w * np.float32(L["color"][k])
-        return [albedo[:, k] * light[k] for k in range(3)]
+            lx, ly, lz = (np.float32(v) - q for v, q in zip(L["at"], (px, py, pz)))
+            r2 = lx * lx + ly * ly + lz * lz
+            ndl = np.maximum((n0 * lx + n1 * ly + n2 * lz) * sign, 0)
+            w = ndl / np.sqrt(r2 + np.float32(1e-9)) * (
+                np.float32(L["intensity"]) / (1 + r2 * np.float32(1.0 / L["falloff"] ** 2)))
+            light += w[:, None] * L["color"].astype(np.float32)[None, :]
+        hs, ws = self._sub_shape
+        light = cv2.resize(light.reshape(hs, ws, 3), (W, H), interpolation=cv2.INTER_LINEAR)
+        return albedo.reshape(H, W, 3) * light
+
+
 
 
 class Imager:
     """Turns linear radiance into 8-bit camera images: exposure, vignetting, gamma, noise, blur."""
-
-    LUT_N = 4096
 
     def __init__(self, width: int, height: int, seed: int, noise: float = 1.0, blur: float = 0.6):
         self.rng = np.random.default_rng([seed, 5])
@@ -325,31 +333,27 @@ class Imager:
         self.bank = [self.rng.standard_normal((height + 16, width + 16, 3)).astype(np.float32)
                      for _ in range(4)]
         self.shape = (height, width)
-        # Tone curve and noise level as lookup tables over linear exposure (4096 steps).
-        lin = np.linspace(0.0, 1.0, self.LUT_N, dtype=np.float32)
-        self._gamma = (lin ** (1 / 2.2) * 255.0 + 0.5).astype(np.float32)
-        self._sigma = (noise * (1.2 + 0.12 * np.sqrt(self._gamma))).astype(np.float32)
 
     def next_exposure(self, mean_radiance: float, target: float = 0.18) -> float:
         want = target / max(mean_radiance, 1e-4)
         self.exposure = 0.75 * self.exposure + 0.25 * want  # auto exposure lags like a real one
         return self.exposure * float(1.0 + self.rng.uniform(-0.04, 0.04))
 
-    def develop(self, radiance: list, vignette: np.ndarray, exposure: float,
+    def develop(self, radiance: np.ndarray, vignette: np.ndarray, exposure: float,
                 gain: float = 1.0) -> np.ndarray:
+        """H×W×3 linear radiance to an 8-bit image."""
         H, W = self.shape
-        scale = np.float32(exposure * gain * (self.LUT_N - 1))
-        chans = []
-        b = self.bank[int(self.rng.integers(len(self.bank)))]
-        oy, ox = (int(v) for v in self.rng.integers(0, 16, 2))
-        for k in range(3):
-            x = radiance[k].reshape(H, W) * (vignette * scale)
-            q = np.clip(x, 0, self.LUT_N - 1).astype(np.int32)
-            val = self._gamma[q]
-            if self.noise > 0:
-                val = val + self._sigma[q] * b[oy:oy + H, ox:ox + W, k]
-            chans.append(val)
-        img = np.clip(np.dstack(chans), 0, 255).astype(np.uint8)
+        x = radiance * (vignette[..., None] * np.float32(exposure * gain))
+        np.minimum(x, 1.0, out=x)
+        np.maximum(x, 0.0, out=x)
+        cv2.pow(x, 1 / 2.2, x)
+        x *= 255.0
+        if self.noise > 0:
+            b = self.bank[int(self.rng.integers(len(self.bank)))]
+            oy, ox = (int(v) for v in self.rng.integers(0, 16, 2))
+            sigma = cv2.sqrt(x) * np.float32(0.12 * self.noise) + np.float32(1.2 * self.noise)
+            x += sigma * b[oy:oy + H, ox:ox + W]  # read + shot noise, in DN
+        img = np.clip(x + 0.5, 0, 255).astype(np.uint8)
         if self.blur > 0:
             img = cv2.GaussianBlur(img, (3, 3), self.blur)
         return img

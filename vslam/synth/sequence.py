@@ -71,7 +71,7 @@ def render_frames(opts: SynthOptions, progress=None):
         rad_l = renderer.shade(t_l, f_l, d_l, c_l)
         t_r, f_r, d_r, c_r = renderer.cast(T @ T_lr)
         rad_r = renderer.shade(t_r, f_r, d_r, c_r)
-        e = imagers[0].next_exposure(float(sum(ch.mean() for ch in rad_l) / 3))
+        e = imagers[0].next_exposure(float(rad_l.mean()))
         left = imagers[0].develop(rad_l, renderer.vignette, e)
         right = imagers[1].develop(rad_r, renderer.vignette, e, gain=0.97)
         depth = t_l.reshape(cam.height, cam.width).astype(np.float32)
