@@ -12,15 +12,17 @@ from conftest import shared_path
 
 
 def test_stereo_depth_on_rendered_frames(tiny_render):
+    """Disparity error in pixels (resolution-free): SGBM's sub-pixel accuracy is ~0.25 px."""
     seq = open_sequence(tiny_render)
-    rel = []
+    bf = seq.camera.bf
+    err = []
     for i in (4, 20, 37):
         f = seq[i]
-        d = stereo_depth(f.left, f.right, seq.camera.bf, StereoParams(num_disparities=32))
+        d = stereo_depth(f.left, f.right, bf, StereoParams(num_disparities=32))
         ok = d > 0
         assert ok.mean() > 0.4
-        rel.append(np.median(np.abs(d[ok] - f.depth[ok]) / f.depth[ok]))
-    assert np.median(rel) < 0.05
+        err.append(np.median(np.abs(bf / d[ok] - bf / f.depth[ok])))
+    assert np.median(err) < 0.5
 
 
 def test_middlebury_cones():
