@@ -67,11 +67,15 @@ CASES = ["ch5_rgbd_1", "ch5_rgbd_2", "ch5_rgbd_3", "ch5_rgbd_4", "ch5_rgbd_5", "
 @pytest.mark.parametrize("name", CASES)
 def test_matches_nyu_toolbox(name):
     rgb, depth, ref, meta = _case(name)
-    out = fill_depth(rgb, depth)
-    assert out.dtype == np.float32 and out.shape == ref.shape
-    assert np.abs(out.astype(np.float64) - ref).max() <= 1e-5
+    exact = fill_depth(rgb, depth, method="exact")
+    assert exact.dtype == np.float32 and exact.shape == ref.shape
+    assert np.abs(exact.astype(np.float64) - ref).max() <= 1e-5
     valid = depth[(depth > 0) & (depth != 10)]
-    assert out.min() >= valid.min() - 1e-6 and out.max() <= valid.max() + 1e-6
+    assert exact.min() >= valid.min() - 1e-6 and exact.max() <= valid.max() + 1e-6
+    # the default solver stays inside its proven bound (2e-4 m), far below the 1 mm target
+    fast, info = fill_depth(rgb, depth, return_info=True)
+    assert np.abs(fast.astype(np.float64) - ref).max() <= 2e-4 + 1e-6
+    assert info["iterations"] >= 1
 
 
 def test_edge_cases():

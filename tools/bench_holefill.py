@@ -1,9 +1,11 @@
 #!/usr/bin/env python
 """Hole-filling speed and accuracy on the 7 real Kinect frames of ../shared/data/holefill.
 
-Side by side in one run: the straight port (scipy ``spsolve``, the reference ~4.5 s/frame) and the
-default solver (SuperLU, minimum-degree ordering on A+Aᵀ, no pivoting). Reports seconds per frame,
-the speed-up ratio and the max absolute difference to the NYU toolbox output (Octave).
+Side by side in one run: the straight port (scipy ``spsolve``, the reference ~4.5 s/frame), the
+exact mode (one SuperLU factorisation, minimum-degree ordering on A+Aᵀ, no pivoting) and the
+default fast mode (block Gauss–Seidel between holes and known pixels with an exact LU of the hole
+block, proven max error 0.2 mm). Reports seconds per frame, the speed-up ratio and the max
+absolute difference to the NYU toolbox output (Octave).
 Targets (issue: dense depth): default ≤ 0.3 s/frame (≥ 15× spsolve) within 1 mm; an exact mode
 within 1e-5 m.
 """
@@ -27,7 +29,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--data", default=str(DATA))
     p.add_argument("--out", default="bench_out")
-    p.add_argument("--methods", default="spsolve,lu")
+    p.add_argument("--methods", default="spsolve,exact,fast")
     args = p.parse_args(argv)
     from vslam.fileio import write_json
     from vslam.holefill import fill_depth
@@ -56,9 +58,11 @@ def main(argv=None) -> int:
         s = summary[m]
         s["speedup_vs_" + methods[0]] = base / s["mean_seconds"]
         verdict = ""
-        if m != methods[0]:
-            verdict = ("0.3 s: " + ("met" if s["mean_seconds"] <= 0.3 else "MISSED")
-                       + "; 1e-5 m: " + ("met" if s["max_abs_diff_m"] <= 1e-5 else "MISSED"))
+        if m == "fast":
+            verdict = ("<= 0.3 s: " + ("met" if s["mean_seconds"] <= 0.3 else "MISSED")
+                       + "; <= 1 mm: " + ("met" if s["max_abs_diff_m"] <= 1e-3 else "MISSED"))
+        elif m == "exact":
+            verdict = "<= 1e-5 m: " + ("met" if s["max_abs_diff_m"] <= 1e-5 else "MISSED")
         print(f"{m:<10} {s['mean_seconds']:>8.3f} {s['speedup_vs_' + methods[0]]:>8.2f}x "
               f"{s['max_abs_diff_m']:>13.2e}  {verdict}")
     out = Path(args.out)

@@ -21,8 +21,6 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 OCTAVE_GRAY = (0.298936, 0.587043, 0.114021)  # Octave 7 rgb2gray weights
-# Neighbour offsets in the order the .m visits them (rows outer, columns inner), centre skipped.
-OFFSETS = [(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if (di, dj) != (0, 0)]
 
 
 def rgb_to_gray(rgb: np.ndarray) -> np.ndarray:
@@ -46,12 +44,13 @@ def _shift(a: np.ndarray, di: int, dj: int, fill=0.0):
     return b
 
 
-def affinity_weights(gray: np.ndarray):
-    """The toolbox's normalised window weights: (8, H, W) weights and (8, H, W) validity."""
+def affinity_weights(gray: np.ndarray, offsets):
+    """The toolbox's normalised window weights for the given neighbour offsets:
+    (K, H, W) weights and (K, H, W) validity (neighbour inside the image)."""
     H, W = gray.shape
     inside = np.ones((H, W), bool)
-    valid = np.stack([_shift(inside, di, dj, False) for di, dj in OFFSETS])
-    gn = np.stack([_shift(gray, di, dj, 0.0) for di, dj in OFFSETS])
+    valid = np.stack([_shift(inside, di, dj, False) for di, dj in offsets])
+    gn = np.stack([_shift(gray, di, dj, 0.0) for di, dj in offsets])
     count = 1 + valid.sum(0)
     mean = (gray + np.where(valid, gn, 0.0).sum(0)) / count
     var = ((gray - mean) ** 2 + np.where(valid, (gn - mean) ** 2, 0.0).sum(0)) / count
@@ -65,20 +64,33 @@ def affinity_weights(gray: np.ndarray):
 
 
 def colorization_system(gray: np.ndarray, known: np.ndarray, alpha: float = 1.0):
-    """Sparse (A + G) in column-major pixel order, and the diagonal of G."""
-    H, W = gray.shape
-    n = H * W
-    w, valid = affinity_weights(gray)
-    idx = np.arange(n).reshape(W, H).T  # column-major numbering, as in the .m
-    rows, cols, vals = [idx.ravel()], [idx.ravel()], [np.ones(n) + alpha * known.ravel()]
-    for k, (di, dj) in enumerate(OFFSETS):
-        m = valid[k]
-        rows.append(idx[m])
-        cols.append(_shift(idx, di, dj, -1)[m])
-        vals.append(-w[k][m])
-    A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(n, n))
-    return A
+    """Sparse A + G in column-major pixel order (the .m's), built row by row as CSR.
+
+    Working on the transposed image makes its row-major order the column-major one; the nine
+    window slots are visited in increasing column index, so rows come out sorted."""
+    gt = np.ascontiguousarray(gray.T)  # (W, H)
+    Wd, Hd = gt.shape
+    n = Wd * Hd
+    slots = [(a, b) for a in (-1, 0, 1) for b in (-1, 0, 1)]  # (dj, di), ascending columns
+    neigh = [s_ for s_ in slots if s_ != (0, 0)]
+    w, valid = affinity_weights(gt, neigh)
+    vals = np.empty((n, 9))
+    cols = np.empty((n, 9), np.int64)
+    mask = np.empty((n, 9), bool)
+    ids = np.arange(n)
+    k = 0
+    for slot, (a, b) in enumerate(slots):
+        if (a, b) == (0, 0):
+            vals[:, slot] = 1.0 + alpha * np.ascontiguousarray(known.T).ravel()
+            cols[:, slot] = ids
+            mask[:, slot] = True
+        else:
+            vals[:, slot] = -w[k].ravel()
+            cols[:, slot] = ids + a * Hd + b
+            mask[:, slot] = valid[k].ravel()
+            k += 1
+    indptr = np.concatenate([[0], np.cumsum(mask.sum(1))])
+    return sp.csr_matrix((vals[mask], cols[mask], indptr), shape=(n, n))
 
 
 def _to_colmajor(a):
@@ -90,34 +102,81 @@ def _from_colmajor(x, H, W):
 
 
 # ---------------------------------------------------------------------------------------------
-def solve_system(A: sp.csr_matrix, b: np.ndarray, method: str = "lu"):
+def _lu(M):
+    """SuperLU with a minimum-degree ordering of M + Mᵀ and no pivoting: the matrices here are
+    diagonally dominant M-matrices, for which LU without pivoting is stable, and the symmetric
+    pattern ordering fills about half as much as the general one."""
+    return spla.splu(M.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                     options=dict(SymmetricMode=True))
+
+
+def _block_gauss_seidel(A, b, known, alpha, tol):
+    """Alternate an exact solve of the hole pixels (given the known ones) with a Jacobi step of
+    the known pixels (given the holes). A known row has diagonal 1 + alpha and off-diagonal
+    weights summing to 1, so in the max norm each round shrinks the error by q = 1 / (1 + alpha)
+    and hole values never have more error than known ones: stopping when the last update times
+    q / (1 - q) is below ``tol`` bounds the final error by ``tol`` (normalised units)."""
+    h = np.flatnonzero(~known)
+    k = np.flatnonzero(known)
+    Ah, Ak = A[h], A[k]
+    Ahh, Ahk = Ah[:, h], Ah[:, k]
+    Akk, Akh = Ak[:, k], Ak[:, h]
+    dk = Akk.diagonal()
+    Rkk = (Akk - sp.diags(dk)).tocsr()
+    lu = _lu(Ahh)
+    q = 1.0 / (1.0 + alpha)
+    bk = b[k]
+    xk = bk / alpha  # the known depths themselves
+    its = 0
+    while True:
+        xh = lu.solve(-(Ahk @ xk))
+        new = (bk - Akh @ xh - Rkk @ xk) / dk
+        step = float(np.abs(new - xk).max())
+        xk = new
+        its += 1
+        if step * q / (1 - q) < tol or its >= 200:
+            break
+    x = np.empty(len(b))
+    x[k] = xk
+    x[h] = lu.solve(-(Ahk @ xk))
+    return x, dict(iterations=its, lu_nnz=int(lu.nnz), error_bound=step * q / (1 - q))
+
+
+def solve_system(A: sp.csr_matrix, b: np.ndarray, method: str = "fast", known=None,
+                 alpha: float = 1.0, tol: float = 1e-4):
     """Solve (A + G) x = G d.
 
-    - 'lu' (default): SuperLU with a minimum-degree ordering of A + Aᵀ and no pivoting. The
-      matrix is a diagonally dominant M-matrix, so LU without pivoting is stable, and the
-      symmetric-pattern ordering fills far less than the general one (≈2× fewer non-zeros).
+    - 'fast' (default): block Gauss–Seidel between holes (exact sparse LU of the hole block)
+      and known pixels, to a proven max-norm error below ``tol`` (normalised depth units);
+    - 'exact': one sparse LU of the whole system (the toolbox's numbers to float32 precision);
     - 'spsolve': scipy's plain ``spsolve`` (COLAMD, partial pivoting) — the straight port.
     """
     info = {}
     if method == "spsolve":
         x = spla.spsolve(A.tocsc(), b)
-    elif method == "lu":
-        lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                       options=dict(SymmetricMode=True))
+    elif method == "exact" or (method == "fast" and (known is None or known.all()
+                                                      or alpha <= 0)):
+        lu = _lu(A)
         x = lu.solve(b)
         info["lu_nnz"] = int(lu.nnz)
+    elif method == "fast":
+        x, info = _block_gauss_seidel(A, b, known, alpha, tol)
     else:
-        raise ValueError(f"unknown solver {method!r} (lu or spsolve)")
+        raise ValueError(f"unknown solver {method!r} (fast, exact or spsolve)")
     info["residual"] = float(np.linalg.norm(A @ x - b) / max(np.linalg.norm(b), 1e-300))
     return x, info
 
 
 # ---------------------------------------------------------------------------------------------
-def fill_depth(rgb: np.ndarray, depth: np.ndarray, alpha: float = 1.0, method: str = "lu",
-               return_info: bool = False):
+FAST_TOLERANCE_M = 2e-4  # the fast solver's proven max error, metres (the target is 1 mm)
+
+
+def fill_depth(rgb: np.ndarray, depth: np.ndarray, alpha: float = 1.0, method: str = "fast",
+               return_info: bool = False, tol_m: float = FAST_TOLERANCE_M):
     """Fill the holes of ``depth`` (metres, 0 = hole) guided by ``rgb`` (H×W×3 uint8 or [0, 1]).
 
-    Both solvers are direct and reproduce the toolbox to float32 precision (see
+    ``method`` 'fast' (default) is within ``tol_m`` of the exact solution everywhere (a bound,
+    not an estimate); 'exact' reproduces the toolbox to float32 precision (see
     :func:`solve_system`). Never returns NaN or inf; an all-hole map comes back as all holes.
     """
     t0 = time.perf_counter()
@@ -141,7 +200,8 @@ def fill_depth(rgb: np.ndarray, depth: np.ndarray, alpha: float = 1.0, method: s
     A = colorization_system(gray, known.astype(np.float64), alpha)
     b = _to_colmajor(known * alpha * dn)
     t_build = time.perf_counter() - t0
-    x, sinfo = solve_system(A, b, method)
+    x, sinfo = solve_system(A, b, method, known=_to_colmajor(known), alpha=alpha,
+                            tol=tol_m / dmax)
     out = _from_colmajor(x, H, W) * dmax
     out = np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
     info.update(sinfo, build_seconds=t_build, seconds=time.perf_counter() - t0)
