@@ -71,6 +71,27 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def cmd_map(args) -> int:
+    from .io.sequence import open_sequence
+    from .slam import run_map
+    from .tracking import TrackerParams
+    if args.features < 100:
+        raise VslamError("--features must be at least 100")
+    seq = open_sequence(args.seq, settings=args.settings)
+    s = run_map(seq, args.out, TrackerParams(n_features=args.features),
+                max_frames=args.max_frames, force=args.force, progress=not args.quiet)
+    print(f"{s['frames']} frames, {s['keyframes']} keyframes, {s['map_points']} map points, "
+          f"{s['lost_frames']} lost; {s['ms_per_frame']:.0f} ms/frame, "
+          f"peak RSS {s['peak_rss_mb']:.0f} MB")
+    m = s.get("metrics")
+    if m:
+        print(f"ATE (SE3) {m['ate_se3']['rmse']:.4f} m; KITTI t_err {m['kitti']['t_err_percent']:.3f} %"
+              f", r_err {m['kitti']['r_err_deg_per_m']:.5f} deg/m over {m['kitti']['lengths']} m")
+    print(f"wrote {args.out}/ (trajectory.tum, trajectory.kitti, keyframes.tum, map.npz, "
+          f"points.ply, stats.json, metrics.json)")
+    return 0
+
+
 def cmd_depth(args) -> int:
     from .dense import run_depth
     from .io.sequence import open_sequence
@@ -168,6 +189,20 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--kitti-step", type=int, default=10)
     e.add_argument("--out", required=True, help="output folder")
     e.set_defaults(func=cmd_eval)
+
+    mp = sub.add_parser("map", help="stereo ORB tracking with GTSAM local bundle adjustment",
+                        description="Track a stereo sequence (ORB features, stereo matching, "
+                        "motion model + projection search, PnP fallback, keyframes, local BA "
+                        "with GTSAM stereo factors) and write trajectories, a map, a point "
+                        "cloud, stats and, with ground truth, metrics and a plot.")
+    mp.add_argument("seq")
+    mp.add_argument("--out", required=True)
+    mp.add_argument("--settings", default=None, help="ORB-SLAM2 settings YAML (camera)")
+    mp.add_argument("--features", type=int, default=2000)
+    mp.add_argument("--max-frames", type=int, default=None)
+    mp.add_argument("--force", action="store_true")
+    mp.add_argument("--quiet", action="store_true")
+    mp.set_defaults(func=cmd_map)
 
     dp = sub.add_parser("depth", help="dense stereo depth with Levin hole filling",
                         description="SGBM stereo depth (left-right checked), holes filled by "

@@ -79,17 +79,37 @@ def tiles(rng, size, color=(0.75, 0.73, 0.7), n=4, grout=(0.35, 0.33, 0.3), jitt
 
 
 def brick(rng, size, color=(0.6, 0.3, 0.22), rows=8, cols=4, **_):
+    """Bricks of irregular length and colour, each with its own surface noise, chips and
+    mortar of varying width, so that no two bricks look alike (stereo and ORB matching on a
+    brick wall stay unambiguous, as on a real one)."""
     y, x = np.mgrid[0:size, 0:size]
     h = size // rows
-    w = size // cols
     r = y // h
-    xs = (x + (r % 2) * (w // 2)) % size
-    c = xs // w
-    tint = 0.75 + 0.5 * rng.random((rows, cols))
-    out = _col(_srgb_to_linear(color)) * tint[r, c][..., None]
-    out = out * (1 + 0.1 * fractal_noise(rng, size, beta=1.2, lo=4))
-    mortar = ((y % h) < 3) | ((xs % w) < 3)
-    out[mortar] = _srgb_to_linear((0.7, 0.68, 0.62))
+    out = np.zeros((size, size, 3), np.float32)
+    base = _srgb_to_linear(color)
+    grain = fractal_noise(rng, size, beta=1.0, lo=size // 32, channels=1)[..., 0]
+    blotch = fractal_noise(rng, size, beta=2.2, lo=2, channels=1)[..., 0]
+    mortar_c = _srgb_to_linear((0.72, 0.69, 0.63)) * (1 + 0.08 * blotch[..., None])
+    mortar = (y % h) < 2 + (rng.random() < 0.5)
+    brick_id = np.zeros((size, size), int)
+    for row in range(rows):
+        # random brick lengths that sum to the tile width (tileable across the row)
+        lengths = rng.integers(size // (cols + 2), size // (cols - 1), cols + 2)
+        edges = np.cumsum(lengths)
+        edges = (edges * size / edges[-1]).astype(int)
+        shift = int(rng.integers(0, size))
+        sel = r == row
+        xs = (x[sel] + shift) % size
+        bid = np.searchsorted(edges, xs, side="right")
+        brick_id[sel] = row * 100 + bid
+        mortar[sel] |= np.isin(xs, np.concatenate([edges - 1, edges - 2, [0, 1]]))
+    uniq, inv = np.unique(brick_id, return_inverse=True)
+    tint = rng.uniform(0.6, 1.35, (len(uniq), 3)) * rng.uniform(0.8, 1.2, (len(uniq), 1))
+    out = base * tint[inv.reshape(size, size)] * (1 + 0.22 * grain[..., None]
+                                                     + 0.12 * blotch[..., None])
+    chips = fractal_noise(rng, size, beta=0.6, lo=size // 8)[..., 0] > 2.2
+    out[chips] *= 0.55
+    out[mortar] = mortar_c[mortar]
     return out.astype(np.float32)
 
 

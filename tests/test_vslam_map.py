@@ -1,0 +1,155 @@
+"""Front end and back end pieces of `vslam map`, and a short tracked stretch."""
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from vslam.features import ORBExtractor, ORBParams, hamming, stereo_match
+from vslam.geometry import inv_pose, make_pose
+from vslam.io import open_sequence
+from vslam.optimize import local_bundle_adjustment, optimize_pose
+
+
+@pytest.fixture(scope="module")
+def stretch(tmp_path_factory):
+    """100 frames of the living room at 320×240, 15 fps (about 4 m of route with a turn)."""
+    from vslam.synth import SynthOptions, render_sequence
+    out = tmp_path_factory.mktemp("stretch") / "seq"
+    render_sequence(out, SynthOptions(width=320, height=240, laps=1, fps=15, max_frames=100,
+                                      seed=1), progress=False)
+    return out
+
+
+def _cell_counts(xy, shape, cell=32):
+    H, W = shape
+    cells = np.zeros((H // cell, W // cell), int)
+    np.add.at(cells, (np.minimum(xy[:, 1] // cell, H // cell - 1).astype(int),
+                      np.minimum(xy[:, 0] // cell, W // cell - 1).astype(int)), 1)
+    return cells
+
+
+def test_orb_features_cover_the_image():
+    """The grid spreads corners: more cells covered and smaller clumps than plain OpenCV ORB
+    with the same budget."""
+    import cv2
+    from conftest import shared_path
+    seq = open_sequence(shared_path("kitti", "seq1_51"))
+    f = seq[0].left_gray
+    feats = ORBExtractor(ORBParams(n_features=2000, cell=32))(f)
+    assert 1900 <= len(feats) <= 2000 and feats.desc.shape == (len(feats), 32)
+    plain = cv2.KeyPoint_convert(cv2.ORB_create(2000).detect(f, None))
+    ours, theirs = _cell_counts(feats.xy, f.shape), _cell_counts(plain, f.shape)
+    assert (ours > 0).mean() > (theirs > 0).mean() + 0.05
+    assert ours.max() < 0.6 * theirs.max()
+    assert hamming(feats.desc[0], feats.desc[0]) == 0
+
+
+def test_stereo_matching_against_rendered_depth(stretch):
+    import cv2
+    seq = open_sequence(stretch)
+    ex = ORBExtractor(ORBParams(n_features=1000))
+    errs = []
+    for i in (0, 40, 80):
+        f = seq[i]
+        L, R = ex(f.left_gray), ex(f.right_gray)
+        ur, d = stereo_match(L, R, f.left_gray, f.right_gray, seq.camera.bf, ex.scales)
+        m = np.flatnonzero(d > 0)
+        assert len(m) > 0.3 * len(L)
+        D = f.depth
+        smooth = (cv2.dilate(D, np.ones((5, 5))) / cv2.erode(D, np.ones((5, 5))) < 1.03)
+        xy = np.round(L.xy[m]).astype(int)
+        keep = smooth[xy[:, 1], xy[:, 0]]
+        gt_disp = seq.camera.bf / D[xy[keep, 1], xy[keep, 0]]
+        errs.append(np.abs((L.xy[m[keep], 0] - ur[m[keep]]) - gt_disp))
+    e = np.concatenate(errs)
+    assert np.median(e) < 0.5 and (e > 2).mean() < 0.1  # sub-pixel, few gross errors
+
+
+def _scene(rng, n=400):
+    from vslam.camera import StereoCamera
+    cam = StereoCamera(400, 400, 320, 240, 640, 480, baseline=0.12)
+    Pw = rng.uniform([-3, -1.5, 2], [3, 1.5, 9], (n, 3))
+    return cam, Pw
+
+
+def _observe(cam, T_wc, Pw, rng, noise=0.5):
+    Tcw = inv_pose(T_wc)
+    Pc = Pw @ Tcw[:3, :3].T + Tcw[:3, 3]
+    u = cam.fx * Pc[:, 0] / Pc[:, 2] + cam.cx
+    v = cam.fy * Pc[:, 1] / Pc[:, 2] + cam.cy
+    ur = u - cam.bf / Pc[:, 2]
+    k = rng.normal(0, noise, (len(Pw), 3))
+    return np.stack([u + k[:, 0], v + k[:, 1]], 1), ur + k[:, 2]
+
+
+def test_pose_optimisation_rejects_outliers():
+    rng = np.random.default_rng(0)
+    cam, Pw = _scene(rng)
+    T_true = make_pose(Rotation.from_rotvec([0.04, -0.08, 0.02]).as_matrix(), [0.2, -0.1, 0.4])
+    uv, ur = _observe(cam, T_true, Pw, rng)
+    ur[::4] = -1  # some monocular observations
+    uv[:40] += rng.uniform(15, 40, (40, 2))  # gross outliers
+    T, inl = optimize_pose(np.eye(4), Pw, uv, ur, np.ones(len(Pw)), cam)
+    assert np.linalg.norm(T[:3, 3] - T_true[:3, 3]) < 0.01
+    assert not inl[:40].any() and inl[40:].mean() > 0.9
+
+
+def test_local_bundle_adjustment_converges_to_truth():
+    from vslam.map import KeyFrame, Map
+    rng = np.random.default_rng(1)
+    cam, Pw = _scene(rng, 300)
+    mp = Map()
+    ids = mp.add_points(Pw + rng.normal(0, 0.05, Pw.shape), np.zeros((len(Pw), 32), np.uint8), 0)
+    truth = [make_pose(Rotation.from_rotvec([0, 0.03 * k, 0]).as_matrix(), [0.3 * k, 0, 0.2 * k])
+             for k in range(4)]
+    kfs = []
+    for k, T in enumerate(truth):
+        uv, ur = _observe(cam, T, Pw, rng, noise=0.3)
+        guess = T.copy()
+        if k > 0:
+            guess[:3, 3] += rng.normal(0, 0.05, 3)
+        kf = KeyFrame(k, k, float(k), guess, uv.astype(np.float32), np.zeros(len(Pw), np.int32),
+                      np.zeros((len(Pw), 32), np.uint8), ur.astype(np.float32),
+                      np.ones(len(Pw), np.float32), ids.copy())
+        mp.add_keyframe(kf)
+        kfs.append(kf)
+    err_before = np.mean([np.linalg.norm(k.T_wc[:3, 3] - t[:3, 3]) for k, t in zip(kfs, truth)])
+    pts_before = np.linalg.norm(mp.xyz[ids] - Pw, axis=1).mean()
+    local_bundle_adjustment(kfs, {0}, mp, cam, np.ones(8), iterations=20)
+    err_after = np.mean([np.linalg.norm(k.T_wc[:3, 3] - t[:3, 3]) for k, t in zip(kfs, truth)])
+    pts_after = np.linalg.norm(mp.xyz[ids] - Pw, axis=1).mean()
+    assert err_after < 0.2 * err_before and err_after < 0.01
+    assert pts_after < 0.5 * pts_before
+
+
+def test_maps_a_rendered_stretch(stretch, tmp_path):
+    """Smoke test of the whole command on 100 frames (≈ 4 m with a turn): it keeps tracking and
+    writes every output. (Accuracy is measured by tools/bench_vslam.py, not asserted here yet:
+    the tracker still drifts ~0.3 m over this stretch, see the issue notes.)"""
+    from vslam.slam import run_map
+    seq = open_sequence(stretch)
+    s = run_map(seq, tmp_path / "map", progress=False)
+    assert s["lost_frames"] <= 2 and s["keyframes"] >= 5 and s["map_points"] > 500
+    m = s["metrics"]
+    assert m["ate_se3"]["n"] >= 98
+    for name in ("trajectory.tum", "trajectory.kitti", "keyframes.tum", "map.npz", "points.ply",
+                 "stats.json", "metrics.json", "trajectory.png"):
+        assert (tmp_path / "map" / name).stat().st_size > 0
+
+
+def test_black_frame_does_not_crash(stretch, tmp_path):
+    """A dropped (black) frame in the middle: marked lost, tracking recovers afterwards."""
+    import shutil
+
+    import cv2
+    seq_dir = tmp_path / "seq"
+    shutil.copytree(stretch, seq_dir)
+    for side in ("left", "right"):
+        p = seq_dir / side / "000030.png"
+        cv2.imwrite(str(p), np.zeros_like(cv2.imread(str(p))))
+    from vslam.slam import run_map
+    s = run_map(open_sequence(seq_dir), tmp_path / "map", max_frames=60, progress=False)
+    import json
+    frames = json.loads((tmp_path / "map" / "stats.json").read_text())["frames"]
+    assert frames[30]["lost"] is True
+    assert all(not f["lost"] for f in frames[33:])
+    assert s["frames"] == 60

@@ -1,0 +1,154 @@
+"""ORB features spread over the image, and stereo matching along rectified rows.
+
+Extraction follows ORB-SLAM's idea (not its code): FAST corners over a scale pyramid (OpenCV's ORB
+with a low threshold), then a spatial grid keeps the strongest corners of every cell, so there are
+no empty regions and no clumps. Stereo matching takes, for each left feature, the best descriptor
+match among right features in the same row band with a plausible disparity, then refines the
+disparity to sub-pixel by SAD block matching of an 11×11 window and a parabola fit.
+Everything is vectorised over features.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+
+POPCOUNT = np.array([bin(i).count("1") for i in range(256)], np.uint8)
+
+
+def hamming(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamming distances between descriptor arrays broadcast against each other (…×32 uint8)."""
+    return POPCOUNT[np.bitwise_xor(a, b)].sum(-1, dtype=np.int32)
+
+
+@dataclass
+class Features:
+    xy: np.ndarray  # (N, 2) float32 pixel positions (level-0 coordinates)
+    octave: np.ndarray  # (N,) pyramid level
+    desc: np.ndarray  # (N, 32) uint8
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+    @staticmethod
+    def empty() -> "Features":
+        return Features(np.zeros((0, 2), np.float32), np.zeros(0, np.int32),
+                        np.zeros((0, 32), np.uint8))
+
+
+@dataclass
+class ORBParams:
+    n_features: int = 2000
+    scale_factor: float = 1.2
+    n_levels: int = 8
+    fast_threshold: int = 12
+    cell: int = 32  # grid cell size, pixels
+
+
+class ORBExtractor:
+    def __init__(self, p: ORBParams | None = None):
+        self.p = p or ORBParams()
+        p = self.p
+        self.orb = cv2.ORB_create(nfeatures=int(p.n_features * 2), scaleFactor=p.scale_factor,
+                                  nlevels=p.n_levels, fastThreshold=p.fast_threshold,
+                                  edgeThreshold=19, patchSize=31)
+        self.scales = (p.scale_factor ** np.arange(p.n_levels)).astype(np.float32)
+        self.sigma2 = self.scales ** 2  # measurement variance per level (pixels²)
+
+    def __call__(self, gray: np.ndarray) -> Features:
+        p = self.p
+        kps = self.orb.detect(gray, None)
+        if not kps:
+            return Features.empty()
+        xy = cv2.KeyPoint_convert(kps)
+        resp = np.fromiter((k.response for k in kps), np.float32, len(kps))
+        H, W = gray.shape
+        gx, gy = max(1, W // p.cell), max(1, H // p.cell)
+        cell = (np.minimum((xy[:, 1] * gy / H).astype(int), gy - 1) * gx
+                + np.minimum((xy[:, 0] * gx / W).astype(int), gx - 1))
+        # rank of each corner inside its cell by response; keep a fair share per cell first
+        order = np.lexsort((-resp, cell))
+        starts = np.r_[0, np.flatnonzero(np.diff(cell[order])) + 1]
+        rank = np.empty(len(order), int)
+        rank[order] = np.arange(len(order)) - np.repeat(starts, np.diff(np.r_[starts, len(order)]))
+        # round robin over cells: every cell's best corner, then every cell's second best, ...
+        key = rank * 1e9 - resp
+        pick = np.argsort(key)[:p.n_features]
+        kps = [kps[i] for i in np.sort(pick)]
+        kps, desc = self.orb.compute(gray, kps)
+        if desc is None or not kps:
+            return Features.empty()
+        return Features(cv2.KeyPoint_convert(kps).astype(np.float32),
+                        np.fromiter((k.octave for k in kps), np.int32, len(kps)), desc)
+
+
+def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_img: np.ndarray,
+                 bf: float, scales: np.ndarray, max_dist: int = 64, min_depth: float = 0.1,
+                 max_cands: int = 48, ratio: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Right-image x (``ur``) and depth for each left feature; -1 and 0 where unmatched."""
+    n = len(left)
+    ur = np.full(n, -1.0, np.float32)
+    depth = np.zeros(n, np.float32)
+    if n == 0 or len(right) == 0:
+        return ur, depth
+    H, W = left_img.shape
+    max_disp = bf / min_depth
+    order = np.argsort(right.xy[:, 1], kind="stable")
+    ry = right.xy[order, 1]
+    band = 2.0 * scales[left.octave]
+    lo = np.searchsorted(ry, left.xy[:, 1] - band, "left")
+    hi = np.searchsorted(ry, left.xy[:, 1] + band, "right")
+    k = np.arange(max_cands)
+    slot = lo[:, None] + k[None, :]
+    has = slot < np.minimum(hi, lo + max_cands)[:, None]
+    cand = order[np.minimum(slot, len(order) - 1)]
+    disp = left.xy[:, None, 0] - right.xy[cand, 0]
+    ok = has & (disp >= 0) & (disp < max_disp) & \
+        (np.abs(right.octave[cand] - left.octave[:, None]) <= 1)
+    dist = np.where(ok, hamming(left.desc[:, None, :], right.desc[cand]), 999)
+    j = dist.argmin(1)
+    best = cand[np.arange(n), j]
+    d_best = dist[np.arange(n), j]
+    # ambiguity (repeated texture along the row): the best match must be clearly better than
+    # any candidate elsewhere on the row (the same corner at another pyramid level is no rival)
+    far = np.abs(right.xy[cand, 0] - right.xy[best, 0][:, None]) > 3.0
+    second = np.where(far, dist, 999).min(1)
+    good = np.flatnonzero((d_best <= max_dist) & (d_best < ratio * second))
+    if good.size == 0:
+        return ur, depth
+    # sub-pixel refinement: SAD of an 11×11 window at 11 offsets around the match, parabola fit
+    w, L = 5, 5
+    xi = np.round(left.xy[good, 0]).astype(int)
+    yi = np.round(left.xy[good, 1]).astype(int)
+    xr = np.round(right.xy[best[good], 0]).astype(int)
+    inside = (yi - w >= 0) & (yi + w < H) & (xi - w >= 0) & (xi + w < W) & \
+        (xr - w - L >= 0) & (xr + w + L < W)
+    good, xi, yi, xr = good[inside], xi[inside], yi[inside], xr[inside]
+    if good.size == 0:
+        return ur, depth
+    dy = np.arange(-w, w + 1)
+    Lf = left_img.astype(np.float32)
+    Rf = right_img.astype(np.float32)
+    patch = Lf[yi[:, None, None] + dy[None, :, None], xi[:, None, None] + dy[None, None, :]]
+    patch -= patch[:, w:w + 1, w:w + 1]
+    sx = np.arange(-w - L, w + L + 1)
+    strip = Rf[yi[:, None, None] + dy[None, :, None], xr[:, None, None] + sx[None, None, :]]
+    win = sliding_window_view(strip, 2 * w + 1, axis=2)  # (n, 11, 11 offsets, 11)
+    win = win - win[:, w:w + 1, :, w:w + 1]
+    sad = np.abs(patch[:, :, None, :] - win).sum(axis=(1, 3))  # (n, 11)
+    kbest = sad.argmin(1)
+    interior = (kbest > 0) & (kbest < 2 * L)
+    kb = np.clip(kbest, 1, 2 * L - 1)
+    r = np.arange(len(good))
+    d1, d2, d3 = sad[r, kb - 1], sad[r, kb], sad[r, kb + 1]
+    den = 2.0 * (d1 + d3 - 2.0 * d2)
+    delta = np.where(den > 0, (d1 - d3) / np.where(den > 0, den, 1), 0.0)
+    x_right = xr + (kb - L) + delta
+    dsp = left.xy[good, 0] - x_right
+    valid = interior & (np.abs(delta) <= 1) & (dsp > 0.01) & (dsp < max_disp)
+    g = good[valid]
+    ur[g] = x_right[valid]
+    depth[g] = bf / dsp[valid]
+    return ur, depth

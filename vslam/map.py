@@ -1,0 +1,89 @@
+"""The map as plain data: keyframes, map points and their covisibility (no algorithms here)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class KeyFrame:
+    id: int
+    frame: int  # index in the sequence
+    timestamp: float
+    T_wc: np.ndarray  # 4×4 camera-to-world
+    xy: np.ndarray  # (N, 2) keypoints
+    octave: np.ndarray  # (N,)
+    desc: np.ndarray  # (N, 32) uint8
+    ur: np.ndarray  # (N,) right x, -1 = no stereo match
+    depth: np.ndarray  # (N,) stereo depth, 0 = none
+    point_ids: np.ndarray  # (N,) map point index per keypoint, -1 = none
+    covisible: dict = field(default_factory=dict)  # other keyframe id -> shared points
+
+
+class Map:
+    """Map points in growable arrays; keyframes in a list (ids = positions)."""
+
+    def __init__(self, capacity: int = 4096):
+        self.xyz = np.zeros((capacity, 3))
+        self.desc = np.zeros((capacity, 32), np.uint8)
+        self.alive = np.zeros(capacity, bool)
+        self.n_obs = np.zeros(capacity, np.int32)
+        self.visible = np.zeros(capacity, np.int32)
+        self.found = np.zeros(capacity, np.int32)
+        self.first_kf = np.zeros(capacity, np.int32)
+        self.n_points = 0
+        self.keyframes: list[KeyFrame] = []
+
+    def _grow(self, need: int):
+        cap = len(self.xyz)
+        if need <= cap:
+            return
+        new = max(need, 2 * cap)
+        for name in ("xyz", "desc", "alive", "n_obs", "visible", "found", "first_kf"):
+            a = getattr(self, name)
+            b = np.zeros((new,) + a.shape[1:], a.dtype)
+            b[:cap] = a
+            setattr(self, name, b)
+
+    def add_points(self, xyz: np.ndarray, desc: np.ndarray, kf_id: int) -> np.ndarray:
+        n = len(xyz)
+        self._grow(self.n_points + n)
+        ids = np.arange(self.n_points, self.n_points + n)
+        self.xyz[ids] = xyz
+        self.desc[ids] = desc
+        self.alive[ids] = True
+        self.n_obs[ids] = 0
+        self.visible[ids] = 1
+        self.found[ids] = 1
+        self.first_kf[ids] = kf_id
+        self.n_points += n
+        return ids
+
+    def add_keyframe(self, kf: KeyFrame) -> None:
+        self.keyframes.append(kf)
+        ids = kf.point_ids[kf.point_ids >= 0]
+        np.add.at(self.n_obs, ids, 1)
+
+    def remove_points(self, ids: np.ndarray) -> None:
+        self.alive[ids] = False
+
+    def update_covisibility(self, kf: KeyFrame, candidates: list[KeyFrame]) -> None:
+        mine = np.unique(kf.point_ids[kf.point_ids >= 0])
+        for other in candidates:
+            if other.id == kf.id:
+                continue
+            theirs = other.point_ids[other.point_ids >= 0]
+            n = int(np.isin(theirs, mine, assume_unique=False).sum())
+            if n > 0:
+                kf.covisible[other.id] = n
+                other.covisible[kf.id] = n
+
+    def points_of(self, kfs) -> np.ndarray:
+        ids = [k.point_ids[k.point_ids >= 0] for k in kfs]
+        ids = np.unique(np.concatenate(ids)) if ids else np.zeros(0, int)
+        return ids[self.alive[ids]]
+
+    @property
+    def live_points(self) -> np.ndarray:
+        return np.flatnonzero(self.alive[:self.n_points])

@@ -1,0 +1,142 @@
+"""``vslam map``: run stereo tracking + local mapping over a sequence and write the results."""
+from __future__ import annotations
+
+import json
+import resource
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import SequenceError
+from .fileio import atomic_dir, atomic_path, write_json, write_text
+from .geometry import inv_pose
+from .io.trajectory import Trajectory, format_kitti, format_tum
+from .tracking import LOST, Tracker, TrackerParams
+
+MAP_FORMAT = "gen-slam-map"
+MAP_VERSION = 0  # provisional: the saved-map issue finalises the format
+
+
+def save_map_npz(path: Path, tracker: Tracker, camera) -> None:
+    mp = tracker.map
+    live = mp.live_points
+    kfs = mp.keyframes
+    header = dict(magic=MAP_FORMAT, version=MAP_VERSION, camera=camera.to_dict(),
+                  keyframes=len(kfs), points=int(live.size), created=time.time())
+    kf_np = [len(k.xy) for k in kfs]
+    arrays = dict(
+        header=np.frombuffer(json.dumps(header).encode(), np.uint8),
+        kf_pose=np.stack([k.T_wc for k in kfs]) if kfs else np.zeros((0, 4, 4)),
+        kf_frame=np.array([k.frame for k in kfs], np.int64),
+        kf_timestamp=np.array([k.timestamp for k in kfs]),
+        kf_offsets=np.concatenate([[0], np.cumsum(kf_np)]).astype(np.int64),
+        kp_xy=np.concatenate([k.xy for k in kfs]) if kfs else np.zeros((0, 2), np.float32),
+        kp_octave=np.concatenate([k.octave for k in kfs]) if kfs else np.zeros(0, np.int32),
+        kp_desc=np.concatenate([k.desc for k in kfs]) if kfs else np.zeros((0, 32), np.uint8),
+        kp_ur=np.concatenate([k.ur for k in kfs]) if kfs else np.zeros(0, np.float32),
+        kp_depth=np.concatenate([k.depth for k in kfs]) if kfs else np.zeros(0, np.float32),
+        kp_point=np.concatenate([k.point_ids for k in kfs]) if kfs else np.zeros(0, np.int64),
+        point_id=live.astype(np.int64), point_xyz=mp.xyz[live], point_desc=mp.desc[live],
+        point_obs=mp.n_obs[live],
+    )
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+
+
+def write_ply(path: Path, xyz: np.ndarray) -> None:
+    import open3d as o3d
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(xyz, np.float64)))
+    with atomic_path(path) as tmp:
+        if not o3d.io.write_point_cloud(str(tmp), pc, write_ascii=False):
+            raise OSError(f"{path}: could not write point cloud")
+
+
+def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | None = None,
+            force: bool = False, progress: bool = True) -> dict:
+    if not seq.has_right or not seq.camera.is_stereo:
+        raise SequenceError(f"{seq.path}: vslam map needs a stereo sequence (left and right "
+                            f"images and a baseline)")
+    tracker = Tracker(seq.camera, params)
+    n = len(seq) if max_frames is None else min(len(seq), max_frames)
+    rows, refs = [], []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=n, desc="map", unit="frame", mininterval=0.5, disable=None)
+    t_start = time.perf_counter()
+    for i in range(n):
+        f = seq[i]
+        info = tracker.track(i, f.timestamp, f.left_gray, f.right_gray)
+        kfs = tracker.map.keyframes
+        if info["pose"] is not None and kfs:
+            ref = kfs[-1]
+            refs.append((ref.id, inv_pose(ref.T_wc) @ info["pose"]))
+        else:
+            refs.append(None)
+        rows.append({k: v for k, v in info.items() if k != "pose"})
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(state=info["state"], kf=len(kfs), pts=int(tracker.map.alive.sum()))
+    wall = time.perf_counter() - t_start
+    if bar is not None:
+        bar.close()
+    kfs = tracker.map.keyframes
+    # final poses: every frame follows its reference keyframe after local BA
+    poses, stamps, lost = [], [], []
+    last = np.eye(4)
+    for i, r in enumerate(refs):
+        if r is None:
+            lost.append(True)
+            poses.append(last)
+        else:
+            lost.append(False)
+            last = kfs[r[0]].T_wc @ r[1]
+            poses.append(last)
+        stamps.append(rows[i]["timestamp"])
+    poses = np.stack(poses)
+    stamps = np.array(stamps)
+    lost = np.array(lost)
+    tracked = Trajectory(stamps[~lost], poses[~lost])
+    summary = dict(frames=n, keyframes=len(kfs), map_points=int(tracker.map.alive.sum()),
+                   lost_frames=int(lost.sum()), resets=tracker.resets, wall_s=wall,
+                   ms_per_frame=1000 * wall / max(n, 1),
+                   peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+    with atomic_dir(out, force) as tmp:
+        write_text(tmp / "trajectory.tum", format_tum(tracked))
+        write_text(tmp / "trajectory.kitti", format_kitti(Trajectory(stamps, poses)))
+        kft = Trajectory(np.array([k.timestamp for k in kfs]),
+                         np.stack([k.T_wc for k in kfs])) if kfs else Trajectory([], [])
+        write_text(tmp / "keyframes.tum", format_tum(kft))
+        save_map_npz(tmp / "map.npz", tracker, seq.camera)
+        write_ply(tmp / "points.ply", tracker.map.xyz[tracker.map.live_points])
+        for r, l in zip(rows, lost):
+            r["lost"] = bool(l)
+        write_json(tmp / "stats.json", dict(sequence=str(seq.path), summary=summary,
+                                            frames=rows))
+        gt = seq.ground_truth()
+        metrics = None
+        if gt is not None and len(tracked) >= 3:
+            metrics = evaluate_against(tracked, gt, tmp)
+            summary["metrics"] = metrics
+        write_json(tmp / "metrics.json", dict(summary=summary, metrics=metrics))
+    return summary
+
+
+def evaluate_against(est: Trajectory, gt: Trajectory, outdir: Path) -> dict:
+    from . import metrics as M
+    from .plotting import plot_trajectory_errors
+    ate, aligned, ref = M.ate(est, gt, "se3")
+    ate_none, _, _ = M.ate(est, gt, "none")
+    total = ref.path_length()
+    lengths = [L for L in (10, 20, 30, 40, 50) if L < total] or [max(total / 2, 1e-3)]
+    if total > 800:
+        lengths = list(M.KITTI_LENGTHS)
+    kit = M.kitti_odometry(est, gt, lengths=lengths, step=1 if len(gt) < 500 else 10)
+    rpe = M.rpe(est, gt, 1, "frames", "trans")
+    plot_trajectory_errors(outdir / "trajectory.png", ref.positions, aligned.positions,
+                           ate.errors, ref.distances(),
+                           f"vslam map: ATE {ate.stats['rmse']:.3f} m (SE3-aligned)")
+    return dict(ate_se3=ate.to_dict(), ate_unaligned=ate_none.to_dict(), kitti=kit,
+                rpe_1_frame=rpe.to_dict())
