@@ -148,6 +148,10 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
     x_right = xr + (kb - L) + delta
     dsp = left.xy[good, 0] - x_right
     valid = interior & (np.abs(delta) <= 1) & (dsp > 0.01) & (dsp < max_disp)
+    # photometric outliers (ORB-SLAM's rule): SAD cost above 1.5 · 1.4 · median is dropped
+    cost = sad[r, kbest]
+    if valid.any():
+        valid &= cost <= 2.1 * np.median(cost[valid])
     g = good[valid]
     ur[g] = x_right[valid]
     depth[g] = bf / dsp[valid]

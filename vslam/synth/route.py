@@ -35,10 +35,11 @@ class Route:
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
     def curvature(self, s, h: float = 0.1):
+        """Signed curvature (1/m, positive turning left)."""
         t1, t0 = self.tangent(np.asarray(s) + h), self.tangent(np.asarray(s) - h)
         ang = np.arctan2(t0[..., 0] * t1[..., 1] - t0[..., 1] * t1[..., 0],
                          (t0 * t1).sum(-1))
-        return np.abs(ang) / (2 * h)
+        return ang / (2 * h)
 
 
 def _smooth_noise(rng, amp: float, wavelengths=(1.3, 2.9, 6.1)):
@@ -77,19 +78,24 @@ def drive(world: dict, laps: int, fps: float, speed: float, lap_offset: float, s
     height = float(rc.get("height", 0.55))
     offsets = [float(np.clip(lap_offset * LAP_PATTERN[k % len(LAP_PATTERN)], -max_off, max_off))
                for k in range(laps)]
-    lat = [_smooth_noise(rng, float(rc.get("lateral_noise", 0.06))) for _ in range(laps)]
+    # long wavelengths: a robot drifts sideways slowly, it does not weave
+    lat = [_smooth_noise(rng, float(rc.get("lateral_noise", 0.06)), (3.7, 6.1, 9.7))
+           for _ in range(laps)]
     hgt = _smooth_noise(rng, 0.012, (0.7, 1.9))
     pit = _smooth_noise(rng, math.radians(1.5), (0.9, 2.3, 4.1))
     rol = _smooth_noise(rng, math.radians(0.6), (0.8, 2.1))
     yaw_j = _smooth_noise(rng, math.radians(2.0), (1.1, 3.3))
     spd = _smooth_noise(rng, 0.15, (3.0, 7.0))
     w_max = math.radians(max_turn_deg_s)
-    blend = 1.5  # metres over which the sideways offset moves from one lap's to the next
+    blend = 4.0  # metres over which the sideways offset moves from one lap's to the next
 
     def lateral(k, s_in_lap):
-        prev = offsets[k - 1] if k > 0 else offsets[0]
-        o = prev + (offsets[k] - prev) * _smoothstep(s_in_lap / blend)
-        return o + lat[k](s_in_lap)
+        here = offsets[k] + lat[k](s_in_lap)
+        if k == 0:
+            return here
+        # the previous lap's offset, continued past its end, blends smoothly into this one's
+        before = offsets[k - 1] + lat[k - 1](s_in_lap + route.length)
+        return before + (here - before) * _smoothstep(s_in_lap / blend)
 
     def position(k, s_in_lap):
         t = route.tangent(s_in_lap)
@@ -98,8 +104,9 @@ def drive(world: dict, laps: int, fps: float, speed: float, lap_offset: float, s
 
     times, poses, lap_of = [], [], []
     dt = 1.0 / fps
+    s = 0.0
     for k in range(laps):
-        s = 0.0
+        s -= route.length if k > 0 else 0.0  # carry the remainder of the last step over
         while s < route.length:
             p = position(k, s)
             d = position(k, s + 0.05) - position(k, s - 0.05)
@@ -112,7 +119,9 @@ def drive(world: dict, laps: int, fps: float, speed: float, lap_offset: float, s
             times.append(len(times) * dt)
             poses.append(T)
             lap_of.append(k)
+            # the offset path turns tighter on the inside of a bend: limit the turn rate there
             kappa = float(route.curvature(s))
-            v = min(speed * (1 + spd(g)), w_max / max(kappa, 1e-6))
-            s += max(v, 0.15) * dt
+            kappa_eff = abs(kappa) / max(1.0 - kappa * float(lateral(k, s)), 0.2)
+            v = min(speed * (1 + spd(g)), w_max / max(kappa_eff, 1e-6))
+            s += max(v, 0.1) * dt
     return np.array(times), np.stack(poses), np.array(lap_of, int), route
