@@ -153,3 +153,16 @@ def test_black_frame_does_not_crash(stretch, tmp_path):
     assert frames[30]["lost"] is True
     assert all(not f["lost"] for f in frames[33:])
     assert s["frames"] == 60
+
+
+def test_map_command_refuses_a_single_camera(tmp_path, capsys):
+    import shutil
+
+    from vslam.cli import main
+    from vslam.synth import SynthOptions, render_sequence
+    seq = tmp_path / "mono"
+    render_sequence(seq, SynthOptions(width=64, height=48, laps=1, max_frames=2), progress=False)
+    shutil.rmtree(seq / "right")
+    rc = main(["map", str(seq), "--out", str(tmp_path / "o"), "--quiet"])
+    assert rc == 2 and "needs a stereo sequence" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

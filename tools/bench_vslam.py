@@ -1,0 +1,114 @@
+#!/usr/bin/env python
+"""`vslam map` accuracy, speed and memory, side by side with ORB-SLAM3 stereo (../shared/peers).
+
+For each sequence (a KITTI-layout folder; rendered ones are made with `vslam synth --kitti`):
+our mapper via the library, then, when ``--orb3-python`` and ``--vocab`` are given, ORB-SLAM3
+through ../shared/peers/run_orbslam3_kitti.py on the very same frames. Both trajectories are
+scored with vslam.metrics: ATE (SE3 alignment) and the KITTI devkit t_err / r_err over the
+given segment lengths. Speed is whole-run wall time per frame for us and ORB-SLAM3's per-frame
+``vo_ms`` (its tracking call; its mapping threads run beside it) — quoted as a ratio.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+PEER = ROOT.parent / "shared" / "peers" / "run_orbslam3_kitti.py"
+
+
+def score(est, gt, lengths):
+    from vslam import metrics as M
+    ate, _, _ = M.ate(est, gt, "se3")
+    k = M.kitti_odometry(est, gt, lengths=lengths, step=1 if len(gt) < 500 else 10)
+    return dict(ate_m=ate.stats["rmse"], t_err_percent=k["t_err_percent"],
+                r_err_deg_per_m=k["r_err_deg_per_m"], poses=ate.stats["n"])
+
+
+def run_ours(seq_dir: Path, lengths, max_frames=None):
+    from vslam.io import open_sequence
+    from vslam.io.trajectory import read_tum
+    from vslam.slam import run_map
+    seq = open_sequence(seq_dir)
+    with tempfile.TemporaryDirectory() as tmp:
+        s = run_map(seq, Path(tmp) / "out", max_frames=max_frames, progress=False)
+        est = read_tum(Path(tmp) / "out" / "trajectory.tum")
+    gt = seq.ground_truth()
+    res = score(est, gt, lengths)
+    res.update(ms_per_frame=s["ms_per_frame"], lost=s["lost_frames"], keyframes=s["keyframes"],
+               frames=s["frames"], peak_rss_mb=s["peak_rss_mb"],
+               rss_mb_per_1000_frames=s["peak_rss_mb"] * 1000 / max(s["frames"], 1))
+    return res
+
+
+def run_orb3(seq_dir: Path, py: str, vocab: str, lengths):
+    from vslam.io import open_sequence
+    from vslam.io.trajectory import read_kitti
+    seq = open_sequence(seq_dir)
+    with tempfile.TemporaryDirectory() as tmp:
+        out, times = Path(tmp) / "orb3.txt", Path(tmp) / "orb3_times.csv"
+        t0 = time.perf_counter()
+        subprocess.run([py, str(PEER), str(seq_dir), str(out), str(times), "--vocab", vocab],
+                       check=True, capture_output=True, timeout=3600)
+        wall = time.perf_counter() - t0
+        est = read_kitti(out, timestamps=seq.timestamps[:sum(1 for _ in open(out))])
+        with open(times) as f:
+            vo = [float(r["vo_ms"]) for r in csv.DictReader(f)]
+    res = score(est, seq.ground_truth(), lengths)
+    res.update(ms_per_frame=float(np.median(vo)), wall_s=wall, frames=len(vo))
+    return res
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("sequences", nargs="+", help="KITTI-layout folders (image_0, image_1, calib.txt)")
+    p.add_argument("--lengths", default="10,20,30,40,50", help="KITTI segment lengths, m")
+    p.add_argument("--orb3-python", default=None, help="python of the ORB-SLAM3 venv (../orb3)")
+    p.add_argument("--vocab", default=None, help="ORB vocabulary trained on OTHER sequences")
+    p.add_argument("--out", default="bench_out")
+    args = p.parse_args(argv)
+    from vslam.fileio import write_json
+    lengths = [float(x) for x in args.lengths.split(",")]
+    rows = []
+    for s in args.sequences:
+        sd = Path(s)
+        row = dict(sequence=str(sd), ours=run_ours(sd, lengths))
+        if args.orb3_python and args.vocab:
+            try:
+                row["orbslam3"] = run_orb3(sd, args.orb3_python, args.vocab, lengths)
+                row["speed_ratio_ours_over_orb3"] = (row["ours"]["ms_per_frame"]
+                                                     / row["orbslam3"]["ms_per_frame"])
+            except (subprocess.SubprocessError, OSError) as e:
+                row["orbslam3"] = dict(error=str(e)[:300])
+        rows.append(row)
+    print(f"{'sequence':<32} {'system':<9} {'ATE m':>7} {'t_err %':>8} {'r_err d/m':>10} "
+          f"{'ms/frame':>9} {'lost':>5}")
+    for r in rows:
+        for name in ("ours", "orbslam3"):
+            m = r.get(name)
+            if not m or "error" in m:
+                if m:
+                    print(f"{Path(r['sequence']).name:<32} {name:<9} error: {m['error'][:60]}")
+                continue
+            print(f"{Path(r['sequence']).name:<32} {name:<9} {m['ate_m']:>7.3f} "
+                  f"{m['t_err_percent']:>8.3f} {m['r_err_deg_per_m']:>10.4f} "
+                  f"{m['ms_per_frame']:>9.1f} {m.get('lost', 0):>5}")
+        if "speed_ratio_ours_over_orb3" in r:
+            print(f"{'':<32} ratio ours/ORB-SLAM3 per frame: {r['speed_ratio_ours_over_orb3']:.2f}")
+    write_json(Path(args.out) / "bench_vslam.json", dict(benchmark="bench_vslam", lengths=lengths,
+                                                         results=rows))
+    print(f"wrote {Path(args.out) / 'bench_vslam.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
