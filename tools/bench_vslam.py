@@ -39,6 +39,7 @@ def run_ours(seq_dir: Path, lengths, max_frames=None):
     from vslam.io.trajectory import read_tum
     from vslam.slam import run_map
     seq = open_sequence(seq_dir)
+    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     with tempfile.TemporaryDirectory() as tmp:
         s = run_map(seq, Path(tmp) / "out", max_frames=max_frames, progress=False)
         est = read_tum(Path(tmp) / "out" / "trajectory.tum")
@@ -46,7 +47,8 @@ def run_ours(seq_dir: Path, lengths, max_frames=None):
     res = score(est, gt, lengths)
     res.update(ms_per_frame=s["ms_per_frame"], lost=s["lost_frames"], keyframes=s["keyframes"],
                frames=s["frames"], peak_rss_mb=s["peak_rss_mb"],
-               rss_mb_per_1000_frames=s["peak_rss_mb"] * 1000 / max(s["frames"], 1))
+               rss_growth_mb_per_1000_frames=max(s["peak_rss_mb"] - rss_before, 0.0) * 1000
+               / max(s["frames"], 1))
     return res
 
 
