@@ -127,7 +127,6 @@ def test_alignment_recovers_similarity():
 
 
 def test_kitti_metric_detects_scale_drift():
-    rng = np.random.default_rng(2)
     n = 400
     t = np.stack([np.zeros(n), np.zeros(n), np.arange(n) * 1.0], 1)
     ref = Trajectory(np.arange(n), np.stack([make_pose(np.eye(3), p) for p in t]))

@@ -3,7 +3,6 @@ import json
 
 import cv2
 import numpy as np
-import pytest
 
 from vslam.cli import main as vslam_main
 from vslam.io import open_sequence

@@ -8,7 +8,6 @@ world, and reports frames/s for rendering alone and with writing the native file
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import shutil
@@ -33,7 +32,7 @@ def bench_world(world: str, frames: int, width: int, height: int) -> dict:
     t0 = time.perf_counter()
     setup_t = time.perf_counter()
     gen = render_frames(opts)
-    first = next(gen)
+    next(gen)  # the first frame pays for set-up
     setup = time.perf_counter() - setup_t  # includes the first frame
     t1 = time.perf_counter()
     n = 1 + sum(1 for _ in gen)

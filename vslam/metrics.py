@@ -35,9 +35,8 @@ def associate(stamps_a: np.ndarray, stamps_b: np.ndarray, max_diff: float = 0.01
     stamp of the shorter list looks up its nearest neighbour in the longer one."""
     a = np.asarray(stamps_a, dtype=np.float64)
     b = np.asarray(stamps_b, dtype=np.float64)
-    swap = len(a) > len(b) or (len(a) == len(b) and False)
-    short, long_ = (b, a) if len(b) < len(a) else (a, b)
     swap = len(b) < len(a)
+    short, long_ = (b, a) if swap else (a, b)
     order = np.argsort(long_, kind="stable")
     ls = long_[order]
     if len(ls) == 0 or len(short) == 0:

@@ -12,7 +12,7 @@ from .errors import SequenceError
 from .fileio import atomic_dir, atomic_path, write_json, write_text
 from .geometry import inv_pose
 from .io.trajectory import Trajectory, format_kitti, format_tum
-from .tracking import LOST, Tracker, TrackerParams
+from .tracking import Tracker, TrackerParams
 
 MAP_FORMAT = "gen-slam-map"
 MAP_VERSION = 0  # provisional: the saved-map issue finalises the format
