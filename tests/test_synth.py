@@ -108,3 +108,19 @@ def test_all_worlds_load_and_render():
         o = SynthOptions(world=name, width=64, height=48, laps=1, max_frames=1, tex_size=32)
         (_, _, _, left, right, depth, _), = list(render_frames(o))
         assert left.std() > 5 and (depth > 0).all()
+
+
+@pytest.mark.parametrize("name", ["living_room", "office", "corridor"])
+def test_route_moves_like_a_robot(name):
+    """Speeds and turn rates of a robot (0.3-1.5 m/s, turns up to ~60 °/s), no jumps between laps."""
+    from vslam.geometry import inv_pose, rotation_angle
+    from vslam.synth.route import drive
+    fps = 15
+    _, P, laps, _ = drive(load_world(name), 3, fps, 0.6, 0.5, 0)
+    rel = np.einsum("nij,njk->nik", inv_pose(P[:-1]), P[1:])
+    turn = np.degrees(rotation_angle(rel[:, :3, :3])) * fps
+    speed = np.linalg.norm(rel[:, :3, 3], axis=1) * fps
+    assert np.percentile(turn, 99) < 65 and turn.max() < 110
+    assert speed.max() < 1.5
+    boundary = np.flatnonzero(np.diff(laps))  # steps across a lap boundary are ordinary steps
+    assert (speed[boundary] < 1.2).all() and (turn[boundary] < 65).all()
