@@ -120,6 +120,22 @@ def read_numbers(path: Path, min_cols: int = 1) -> np.ndarray:
     return np.array(rows, dtype=np.float64).reshape(-1, min_cols)
 
 
+def poses_at(gt_times: np.ndarray, gt_poses: np.ndarray, ts: np.ndarray,
+             max_gap: float = np.inf) -> list:
+    """Ground truth interpolated at frame times: a pose per frame inside the GT's time span whose
+    bracketing GT samples are at most ``max_gap`` s apart, None elsewhere."""
+    out = [None] * len(ts)
+    inside = np.flatnonzero((ts >= gt_times[0]) & (ts <= gt_times[-1]))
+    if inside.size:
+        interp = interpolate_poses(gt_times, gt_poses, ts[inside])
+        j = np.clip(np.searchsorted(gt_times, ts[inside]), 1, len(gt_times) - 1)
+        gap = gt_times[j] - gt_times[j - 1]
+        for k, i in enumerate(inside):
+            if gap[k] <= max_gap:
+                out[i] = interp[k]
+    return out
+
+
 class Sequence:
     """Base class: subclasses set the attributes in ``__init__`` and implement ``_load``."""
 
@@ -418,18 +434,8 @@ class EurocSequence(ImagePairSequence):
             raise SequenceError(str(e)) from None
         poses = traj.poses if in_cam else traj.poses @ T_BS0
         poses = poses @ T_cam0_rect
-        out = [None] * len(ts)
-        inside = (ts >= traj.timestamps[0]) & (ts <= traj.timestamps[-1])
-        if inside.any():
-            interp = interpolate_poses(traj.timestamps, poses, ts[inside])
-            # Only where GT has samples close by (no interpolation across gaps).
-            j = np.searchsorted(traj.timestamps, ts[inside])
-            j = np.clip(j, 1, len(traj.timestamps) - 1)
-            gap = traj.timestamps[j] - traj.timestamps[j - 1]
-            for k, i in enumerate(np.nonzero(inside)[0]):
-                if gap[k] <= 0.11:  # no interpolation across gaps in GT (EuRoC GT: 20-200 Hz)
-                    out[i] = interp[k]
-        return out
+        # no interpolation across gaps in GT (EuRoC GT: 20-200 Hz)
+        return poses_at(traj.timestamps, poses, ts, max_gap=0.11)
 
     def _load(self, i):
         f = super()._load(i)
@@ -485,12 +491,7 @@ class TumRgbdSequence(ImagePairSequence):
                 traj = read_tum(path / "groundtruth.txt")
             except TrajectoryError as e:
                 raise SequenceError(str(e)) from None
-            gt = [None] * len(ts)
-            inside = (ts >= traj.timestamps[0]) & (ts <= traj.timestamps[-1])
-            if inside.any():
-                for k, P in zip(np.nonzero(inside)[0],
-                                interpolate_poses(traj.timestamps, traj.poses, ts[inside])):
-                    gt[k] = P
+            gt = poses_at(traj.timestamps, traj.poses, ts)
         super().__init__(path, camera, ts, left, None, depth_files,
                          depth_scale=camera.depth_scale or 5000.0, gt_poses=gt, color=True)
 

@@ -25,20 +25,25 @@ BUILTIN_MATERIALS = {
 }
 
 
+def _face_axes(n: np.ndarray, x_axis: np.ndarray):
+    """Texture axes of a face with normal ``n``: on a vertical face u runs to the right of a
+    viewer facing it and v downwards (text reads the right way); on a horizontal face u is
+    ``x_axis``."""
+    z = np.array([0.0, 0.0, 1.0])
+    if abs(n[2]) < 0.5:
+        u = np.cross(z, n)
+        return u / np.linalg.norm(u), -z
+    u = np.array(x_axis, float)
+    return u, np.cross(n, u)
+
+
 def _face_frames(center, R, half):
     """Six faces of an oriented box: (normal, origin, u, v, extent_u, extent_v) in world."""
     faces = []
-    z = np.array([0.0, 0.0, 1.0])
     for axis in range(3):
         for sgn in (1.0, -1.0):
             n = R[:, axis] * sgn
-            if abs(n[2]) < 0.5:
-                u = np.cross(z, n)
-                u /= np.linalg.norm(u)
-                v = -z
-            else:
-                u = R[:, 0].copy()
-                v = np.cross(n, u)
+            u, v = _face_axes(n, R[:, 0])
             hu = float(np.abs(R.T @ u) @ half)
             hv = float(np.abs(R.T @ v) @ half)
             hn = float(half[axis])
@@ -81,8 +86,7 @@ class Renderer:
         self._dd = self._X * self._X + self._Y * self._Y + 1.0  # |ray|², the same in any pose
         r2 = ((u - W / 2) ** 2 + (v - H / 2) ** 2) / ((W / 2) ** 2 + (H / 2) ** 2)
         self.vignette = (1.0 - 0.35 * r2 - 0.1 * r2 * r2).astype(np.float32)
-        shell = world["room"]
-        self._shell_faces = self._shell(shell)
+        self._shell_faces = self._shell(world["room"])
         self.set_state([], [], 0.3)
 
     # -- textures --------------------------------------------------------------------------
@@ -90,7 +94,7 @@ class Renderer:
         n = len(self.mat_names)
         cols = int(math.ceil(math.sqrt(n)))
         rows = int(math.ceil(n / cols))
-        self.atlas, self.atlas_geom = [], []
+        levels_img, levels_geom = [], []
         base = []
         for i, name in enumerate(self.mat_names):
             m = dict(mats[name])
@@ -107,14 +111,14 @@ class Renderer:
                 r, c = divmod(i, cols)
                 A[r * cell:(r + 1) * cell, c * cell:(c + 1) * cell] = np.pad(
                     t, ((PAD, PAD), (PAD, PAD), (0, 0)), mode="wrap")
-            self.atlas.append(A)
-            self.atlas_geom.append((s, cell, cols))
+            levels_img.append(A)
+            levels_geom.append((s, cell, cols))
         self.tex_size = S
         self.n_levels = levels
-        width = self.atlas[0].shape[1]
+        width = levels_img[0].shape[1]
         y0, stack = 0, []
         kx, ky, ks = [], [], []
-        for A, (s, cell, cols_) in zip(self.atlas, self.atlas_geom):
+        for A, (s, cell, cols_) in zip(levels_img, levels_geom):
             stack.append(np.pad(A, ((0, 0), (0, width - A.shape[1]), (0, 0))))
             for i in range(n):
                 r, c = divmod(i, cols_)
@@ -134,21 +138,15 @@ class Renderer:
         def mi(key):
             return self.mat_index.get(m.get(key, m.get("walls", "default")), 0)
         # (normal, origin, u, v, extent_u, extent_v, material) for the inside faces
-        z = np.array([0, 0, 1.0])
         faces = []
         spec = [("west", [1, 0, 0], [0, 0, 0]), ("east", [-1, 0, 0], [sx, 0, 0]),
                 ("south", [0, 1, 0], [0, 0, 0]), ("north", [0, -1, 0], [0, sy, 0]),
                 ("floor", [0, 0, 1], [0, 0, 0]), ("ceiling", [0, 0, -1], [0, 0, sz])]
         for name, n, o in spec:
             n = np.array(n, float)
-            if abs(n[2]) < 0.5:
-                u = np.cross(z, n)
-                v = -z
-                origin = np.array(o, float) + np.array([0, 0, sz])
-            else:
-                u = np.array([1.0, 0, 0])
-                v = np.cross(n, u)
-                origin = np.array(o, float)
+            u, v = _face_axes(n, [1.0, 0.0, 0.0])
+            # texture origin at the top of the walls (v runs down), at the corner on floor/ceiling
+            origin = np.array(o, float) + (np.array([0, 0, sz]) if abs(n[2]) < 0.5 else 0.0)
             faces.append((n, origin, u, v, 1.0, 1.0, mi(name)))
         return faces
 
