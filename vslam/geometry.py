@@ -50,6 +50,16 @@ def orthonormalize(R: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_matrix().reshape(R.shape)
 
 
+def rigid(T: np.ndarray) -> np.ndarray:
+    """A 4×4 pose with its rotation projected back onto SO(3). Products of poses drift off it;
+    ``inv_pose`` (a transpose) then stops being an inverse and the drift feeds on itself."""
+    U, _, Vt = np.linalg.svd(T[:3, :3])
+    out = np.array(T, dtype=np.float64)
+    out[:3, :3] = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    out[3] = (0.0, 0.0, 0.0, 1.0)
+    return out
+
+
 def rotation_angle(R: np.ndarray) -> np.ndarray:
     """Angle (rad) of one rotation or a stack, robust near 0 and π."""
     R = np.asarray(R)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import inv_pose
+from .geometry import inv_pose, rigid
 
 CHI2_STEREO = 7.815  # 95 % of chi² with 3 degrees of freedom
 CHI2_MONO = 5.991  # 2 degrees of freedom
@@ -59,7 +59,7 @@ def optimize_pose(T_wc: np.ndarray, pts_w: np.ndarray, uv: np.ndarray, ur: np.nd
                   inv_sigma2: np.ndarray, cam, rounds: int = 4, iters: int = 10):
     """Robust (Huber) Gauss–Newton on the camera pose with ORB-SLAM's outlier rounds.
     Returns (T_wc, inlier mask)."""
-    T_cw = inv_pose(T_wc)
+    T_cw = inv_pose(rigid(T_wc))
     n = len(pts_w)
     inlier = np.ones(n, bool)
     if n < 3:
@@ -103,14 +103,15 @@ def optimize_pose(T_wc: np.ndarray, pts_w: np.ndarray, uv: np.ndarray, ur: np.nd
         inlier = chi2 <= thr
         if inlier.sum() < 10:
             break
-    return inv_pose(T_cw), inlier
+    return inv_pose(rigid(T_cw)), inlier
 
 
 def local_bundle_adjustment(kfs, fixed_ids: set, mp, cam, inv_sigma2_levels: np.ndarray,
-                            iterations: int = 10):
+                            iterations: int = 8, points: np.ndarray | None = None):
     """Jointly refine the poses of ``kfs`` (those in ``fixed_ids`` held fixed) and the map points
-    they observe, with GTSAM stereo (and mono) factors under a Huber kernel. Afterwards
-    observations with chi² over the 95 % threshold are dropped. Returns the number removed."""
+    they observe (or only ``points``), with GTSAM stereo (and mono) factors under a Huber kernel.
+    Afterwards observations with chi² over the 95 % threshold are dropped. Returns the number
+    removed."""
     import gtsam
     from gtsam.symbol_shorthand import L, X
     K = gtsam.Cal3_S2Stereo(cam.fx, cam.fy, 0.0, cam.cx, cam.cy, cam.baseline)
@@ -123,31 +124,41 @@ def local_bundle_adjustment(kfs, fixed_ids: set, mp, cam, inv_sigma2_levels: np.
                for s in inv_sigma2_levels]
     noise_m = [gtsam.noiseModel.Robust.Create(hub_m, gtsam.noiseModel.Isotropic.Sigma(2, 1 / np.sqrt(s)))
                for s in inv_sigma2_levels]
-    pts = set()
-    obs = []
+    use = np.zeros(mp.n_points, bool)
+    if points is None:
+        for kf in kfs:
+            use[kf.point_ids[kf.point_ids >= 0]] = True
+    else:
+        use[points] = True
+    use &= mp.alive[:mp.n_points]
+    obs = []  # (keyframe, feature indices)
     for kf in kfs:
+        j = np.flatnonzero(kf.point_ids >= 0)
+        j = j[use[kf.point_ids[j]]]
+        if j.size:
+            obs.append((kf, j))
+    if not obs:
+        return 0
+    seen = np.zeros(mp.n_points, bool)
+    for kf, j in obs:
         values.insert(X(kf.id), gtsam.Pose3(kf.T_wc))
         if kf.id in fixed_ids:
             graph.add(gtsam.NonlinearEqualityPose3(X(kf.id), gtsam.Pose3(kf.T_wc)))
-        j = np.flatnonzero(kf.point_ids >= 0)
-        j = j[mp.alive[kf.point_ids[j]]]
-        for jj in j:
-            obs.append((kf, int(jj)))
-            pts.add(int(kf.point_ids[jj]))
-    if not obs:
-        return 0
-    for p in pts:
-        values.insert(L(p), gtsam.Point3(*mp.xyz[p]))
+        seen[kf.point_ids[j]] = True
+    pts = np.flatnonzero(seen)
+    for p in pts.tolist():
+        values.insert(L(p), mp.xyz[p])
     for kf, j in obs:
-        p = int(kf.point_ids[j])
-        u, v = float(kf.xy[j, 0]), float(kf.xy[j, 1])
-        lvl = int(kf.octave[j])
-        if kf.ur[j] >= 0:
-            graph.add(gtsam.GenericStereoFactor3D(gtsam.StereoPoint2(u, float(kf.ur[j]), v),
-                                                  noise_s[lvl], X(kf.id), L(p), K))
-        else:
-            graph.add(gtsam.GenericProjectionFactorCal3_S2(gtsam.Point2(u, v), noise_m[lvl],
-                                                           X(kf.id), L(p), Km))
+        xk = X(kf.id)
+        xy, ur, lv, pid = kf.xy[j].tolist(), kf.ur[j].tolist(), kf.octave[j].tolist(), kf.point_ids[j].tolist()
+        for (u, v), r, lvl, p in zip(xy, ur, lv, pid):
+            if r >= 0:
+                graph.add(gtsam.GenericStereoFactor3D(gtsam.StereoPoint2(u, r, v), noise_s[lvl],
+                                                      xk, L(p), K))
+            else:
+                graph.add(gtsam.GenericProjectionFactorCal3_S2(np.array([u, v]), noise_m[lvl],
+                                                               xk, L(p), Km))
+    kfs = [kf for kf, _ in obs]
     # gauge: at least one pose fixed
     if not any(k.id in fixed_ids for k in kfs):
         graph.add(gtsam.NonlinearEqualityPose3(X(kfs[0].id), gtsam.Pose3(kfs[0].T_wc)))
@@ -160,14 +171,12 @@ def local_bundle_adjustment(kfs, fixed_ids: set, mp, cam, inv_sigma2_levels: np.
     for kf in kfs:
         if kf.id not in fixed_ids:
             kf.T_wc = result.atPose3(X(kf.id)).matrix()
-    for p in pts:
+    for p in pts.tolist():
         mp.xyz[p] = result.atPoint3(L(p))
     # drop outlier observations
     removed = 0
-    for kf in kfs:
-        j = np.flatnonzero(kf.point_ids >= 0)
-        if j.size == 0:
-            continue
+    for kf, j in obs:
+        j = j[kf.point_ids[j] >= 0]
         ids = kf.point_ids[j]
         chi2, st = reprojection_chi2(inv_pose(kf.T_wc), mp.xyz[ids], kf.xy[j], kf.ur[j],
                                      inv_sigma2_levels[kf.octave[j]], cam)

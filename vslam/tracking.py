@@ -12,7 +12,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .features import ORBExtractor, ORBParams, hamming, stereo_match
-from .geometry import inv_pose
+from .geometry import inv_pose, rigid
 from .map import KeyFrame, Map
 from .optimize import local_bundle_adjustment, optimize_pose
 
@@ -22,15 +22,18 @@ OK, LOST, INIT = "tracking", "lost", "initialised"
 @dataclass
 class TrackerParams:
     n_features: int = 2000
+    fast_threshold: int = 7  # low: the grid keeps each cell's strongest corners anyway
     th_depth_baselines: float = 40.0  # "close" points: depth below this many baselines
-    search_radius: float = 12.0  # pixels at level 0 (scaled by the feature's octave)
-    match_threshold: int = 70  # max Hamming distance for projection matches
-    min_inliers: int = 25
-    local_keyframes: int = 10  # keyframes whose points form the local map
-    ba_window: int = 6  # keyframes optimised in local BA
+    motion_radius: float = 15.0  # frame-to-frame search radius, pixels at level 0
+    local_radius: float = 4.0  # local-map search radius from the tracked pose, pixels at level 0
+    max_hamming: int = 80  # max Hamming distance of a projection match
+    ratio: float = 0.85  # best < ratio · best elsewhere in the window (repeated texture)
+    min_inliers: int = 20
+    local_keyframes: int = 12  # keyframes whose points form the local map
+    ba_window: int = 7  # keyframes optimised in local BA (their other observers are held fixed)
+    ba_fixed: int = 10  # at most this many fixed observer keyframes
     max_new_points: int = 600
     keyframe_max_gap_s: float = 1.0
-    projection_ratio: float = 1.0  # best < ratio · second best (1.0 = off)
 
 
 class Tracker:
@@ -39,7 +42,8 @@ class Tracker:
             raise ValueError("stereo tracking needs a stereo camera")
         self.cam = camera
         self.p = params or TrackerParams()
-        self.extract = ORBExtractor(ORBParams(n_features=self.p.n_features))
+        self.extract = ORBExtractor(ORBParams(n_features=self.p.n_features,
+                                               fast_threshold=self.p.fast_threshold))
         self.inv_sigma2 = 1.0 / self.extract.sigma2
         self.map = Map()
         self.state = None
@@ -47,9 +51,10 @@ class Tracker:
         self.velocity = np.eye(4)
         self.last_good = np.eye(4)
         self.last_kf_time = -1e9
-        self.last_matches = 0
         self.n_lost = 0
         self.resets = 0
+        self._tree = None  # k-d tree over the current frame's keypoints
+        self.last_frame = None  # (features, point id per feature) of the last tracked frame
 
     # -----------------------------------------------------------------------------------------
     def _frame_features(self, left, right):
@@ -62,6 +67,8 @@ class Tracker:
         mp = self.map
         kf = KeyFrame(len(mp.keyframes), frame_idx, ts, T_wc.copy(), fl.xy, fl.octave, fl.desc,
                       ur, depth, point_ids.copy())
+        seen = np.flatnonzero(point_ids >= 0)
+        mp.desc[point_ids[seen]] = fl.desc[seen]  # tracked points take their newest look
         # new points: stereo features without a map point, closest first
         cand = np.flatnonzero((point_ids < 0) & (depth > 0))
         close = depth[cand] < self.p.th_depth_baselines * self.cam.baseline
@@ -93,52 +100,68 @@ class Tracker:
         chosen |= {k.id for k in kfs[-3:]}
         return [kfs[i] for i in sorted(chosen)]
 
-    def _search_projection(self, T_wc, fl, ur, point_ids, radius_scale=1.0):
-        """Match local map points to the frame's features by projection from the pose guess."""
-        mp = self.map
+    def _search_projection(self, T_wc, fl, ur, pt_ids, pt_desc, radius, taken=None,
+                           pt_octave=None):
+        """Match map points to the frame's features by projection from a pose guess.
+
+        A point may take a feature within ``radius`` · scale pixels (the scale of the feature's
+        pyramid level, or of ``pt_octave`` where the point's last octave is known, then also
+        within one level of it) whose right-image x agrees, with the smallest Hamming distance
+        to ``pt_desc`` if it is under ``max_hamming`` and clearly better (``ratio``) than the best
+        feature elsewhere in the window. One point per feature; ``taken`` features are skipped.
+        Returns the point id per feature (-1 = none)."""
+        p = self.p
         n = len(fl)
         assoc = np.full(n, -1)
-        if point_ids.size == 0 or n == 0:
+        if len(pt_ids) == 0 or n == 0:
             return assoc
         T_cw = inv_pose(T_wc)
-        P = mp.xyz[point_ids] @ T_cw[:3, :3].T + T_cw[:3, 3]
+        P = self.map.xyz[pt_ids] @ T_cw[:3, :3].T + T_cw[:3, 3]
         z = P[:, 2]
         ok = z > 0.05
-        u = self.cam.fx * P[:, 0] / np.where(ok, z, 1) + self.cam.cx
-        v = self.cam.fy * P[:, 1] / np.where(ok, z, 1) + self.cam.cy
+        zs = np.where(ok, z, 1.0)
+        u = self.cam.fx * P[:, 0] / zs + self.cam.cx
+        v = self.cam.fy * P[:, 1] / zs + self.cam.cy
         ok &= (u >= 0) & (u < self.cam.width) & (v >= 0) & (v < self.cam.height)
         idx = np.flatnonzero(ok)
         if idx.size == 0:
             return assoc
-        mp.visible[point_ids[idx]] += 1
-        tree = cKDTree(fl.xy)
-        r = self.p.search_radius * radius_scale * 2.0
-        dist, nb = tree.query(np.stack([u[idx], v[idx]], 1), k=8, distance_upper_bound=r)
+        self.map.visible[pt_ids[idx]] += 1
+        scales = self.extract.scales
+        rmax = radius * (scales[pt_octave[idx]] if pt_octave is not None
+                         else scales[-1]).max()
+        if self._tree is None:
+            self._tree = cKDTree(fl.xy)
+        K = 12
+        dist, nb = self._tree.query(np.stack([u[idx], v[idx]], 1), k=K, distance_upper_bound=rmax)
         valid = nb < n
         nbc = np.where(valid, nb, 0)
-        # per-candidate radius check with the candidate's octave scale
-        scale = self.extract.scales[fl.octave[nbc]]
-        valid &= dist <= self.p.search_radius * radius_scale * scale
-        # stereo candidates must also agree in the right image
-        urp = u[idx, None] - self.cam.bf / z[idx, None]
+        if pt_octave is not None:
+            po = pt_octave[idx, None]
+            valid &= np.abs(fl.octave[nbc] - po) <= 1
+            r = radius * scales[po]
+        else:
+            r = radius * scales[fl.octave[nbc]]
+        valid &= dist <= r
+        urp = u[idx, None] - self.cam.bf / zs[idx, None]
         st = ur[nbc] >= 0
-        valid &= ~st | (np.abs(urp - ur[nbc]) <= self.p.search_radius * radius_scale * scale)
-        hd = np.where(valid, hamming(mp.desc[point_ids[idx]][:, None, :], fl.desc[nbc]), 999)
+        valid &= ~st | (np.abs(urp - ur[nbc]) <= r)
+        if taken is not None:
+            valid &= ~taken[nbc]
+        hd = np.where(valid, hamming(pt_desc[idx][:, None, :], fl.desc[nbc]), 999)
         j = hd.argmin(1)
-        best = hd[np.arange(len(idx)), j]
-        keep = best <= self.p.match_threshold
-        if self.p.projection_ratio < 1.0:  # a rival elsewhere (not the same corner) must lose
-            bxy = fl.xy[nbc[np.arange(len(idx)), j]]
-            far = np.linalg.norm(fl.xy[nbc] - bxy[:, None, :], axis=2) > 3.0
-            second = np.where(far, hd, 999).min(1)
-            keep &= best < self.p.projection_ratio * second
-        cand_kp = nbc[np.arange(len(idx)), j][keep]
-        cand_pt = point_ids[idx][keep]
+        rows = np.arange(len(idx))
+        best = hd[rows, j]
+        bxy = fl.xy[nbc[rows, j]]
+        far = np.linalg.norm(fl.xy[nbc] - bxy[:, None, :], axis=2) > 3.0
+        second = np.where(far, hd, 999).min(1)
+        keep = (best <= p.max_hamming) & (best < p.ratio * second)
+        cand_kp = nbc[rows, j][keep]
+        cand_pt = pt_ids[idx][keep]
         cand_d = best[keep]
         # one map point per feature: the closest descriptor wins
         order = np.argsort(cand_d, kind="stable")
-        kp_sorted = cand_kp[order]
-        _, first = np.unique(kp_sorted, return_index=True)
+        _, first = np.unique(cand_kp[order], return_index=True)
         winners = order[first]
         assoc[cand_kp[winners]] = cand_pt[winners]
         return assoc
@@ -183,8 +206,9 @@ class Tracker:
     def _initialise(self, frame_idx, ts, fl, ur, depth, T_wc):
         if int((depth > 0).sum()) < 50:
             return False
-        self._new_keyframe(frame_idx, ts, T_wc, fl, ur, depth, np.full(len(fl), -1),
-                           all_close=True)
+        kf = self._new_keyframe(frame_idx, ts, T_wc, fl, ur, depth, np.full(len(fl), -1),
+                                all_close=True)
+        self.last_frame = (fl, kf.point_ids.copy())
         self.T_last = T_wc.copy()
         self.last_kf_time = ts
         return True
@@ -192,6 +216,7 @@ class Tracker:
     def track(self, frame_idx: int, ts: float, left: np.ndarray, right: np.ndarray) -> dict:
         t0 = time.perf_counter()
         fl, ur, depth = self._frame_features(left, right)
+        self._tree = None
         info = dict(frame=frame_idx, timestamp=ts, features=len(fl),
                     stereo=int((depth > 0).sum()), keyframe=False)
         if self.state in (None, LOST):
@@ -205,37 +230,32 @@ class Tracker:
                 info.update(state=LOST, pose=None, tracked=0)
             info["time_s"] = time.perf_counter() - t0
             return info
-        local_kfs = self._local_keyframes()
-        local_pts = self.map.points_of(local_kfs)
-        T_pred = self.T_last @ self.velocity
-        # no velocity yet (just initialised): search wider
-        scale0 = 1.0 if self.state == OK else 3.0
-        assoc = self._search_projection(T_pred, fl, ur, local_pts, radius_scale=scale0)
-        T, inl, assoc = self._pose_from_assoc(T_pred, fl, ur, assoc)
-        if inl.size >= 10:  # refine the association from the optimised pose
-            assoc = self._search_projection(T, fl, ur, local_pts)
-            T, inl, assoc = self._pose_from_assoc(T, fl, ur, assoc)
-        if inl.size < self.p.min_inliers:  # wider search around the prediction
-            assoc = self._search_projection(T_pred, fl, ur, local_pts, radius_scale=3.0)
-            T, inl, assoc = self._pose_from_assoc(T_pred, fl, ur, assoc)
-        if inl.size < self.p.min_inliers:
+        T, assoc = self._track_motion(fl, ur)
+        info["stage"] = "motion" if T is not None else "pnp"
+        if T is not None:
+            info["n_motion"] = int((assoc >= 0).sum())
+        if T is None:
+            local_pts = self.map.points_of(self._local_keyframes())
             res = self._pnp(fl, ur, depth, local_pts)
             if res is not None:
                 T, assoc = res
                 T, inl, assoc = self._pose_from_assoc(T, fl, ur, assoc)
-                # with a pose, a second projection search finds the rest
-                if inl.size >= 10:
-                    assoc = self._search_projection(T, fl, ur, local_pts)
-                    T, inl, assoc = self._pose_from_assoc(T, fl, ur, assoc)
+                if inl.size < 10:
+                    T = None
+        inl = np.zeros(0, int)
+        if T is not None:
+            T, inl, assoc = self._track_local_map(T, fl, ur, assoc)
+            info["n_local"] = int(inl.size)
         if inl.size < self.p.min_inliers:
             self.state = LOST
             self.n_lost += 1
             self.velocity = np.eye(4)
+            self.last_frame = None
             info.update(state=LOST, pose=None, tracked=int(inl.size))
             info["time_s"] = time.perf_counter() - t0
             return info
         self.map.found[assoc[inl]] += 1
-        self.velocity = inv_pose(self.T_last) @ T
+        self.velocity = rigid(inv_pose(self.T_last) @ T)
         self.T_last = T
         self.last_good = T
         self.state = OK
@@ -243,35 +263,93 @@ class Tracker:
         if self._need_keyframe(ts, inl.size, assoc, depth):
             kf = self._new_keyframe(frame_idx, ts, T, fl, ur, depth, assoc)
             self.last_kf_time = ts
-            self.last_matches = int(inl.size)
             self._local_mapping(kf)
             self.T_last = kf.T_wc.copy()
             info["pose"] = kf.T_wc.copy()
             info["keyframe"] = True
+            assoc = kf.point_ids
+        self.last_frame = (fl, assoc.copy())
         info["time_s"] = time.perf_counter() - t0
         return info
 
+    def _track_motion(self, fl, ur):
+        """Frame to frame: the last frame's tracked points, projected with the constant-velocity
+        prediction, matched against that frame's own descriptors. Returns (pose, assoc) or
+        (None, None) with fewer than 10 inliers."""
+        if self.last_frame is None:
+            return None, None
+        last_fl, last_assoc = self.last_frame
+        m = np.flatnonzero(last_assoc >= 0)
+        m = m[self.map.alive[last_assoc[m]]]
+        if m.size < 10:
+            return None, None
+        T_pred = rigid(self.T_last @ self.velocity)
+        r0 = self.p.motion_radius * (1.0 if self.state == OK else 2.0)  # no velocity yet: wider
+        best = (T_pred, np.zeros(0, int), None)
+        for radius in (r0, 2 * r0):
+            # the last frame's own descriptors: they look most alike
+            assoc = self._search_projection(T_pred, fl, ur, last_assoc[m], last_fl.desc[m],
+                                            radius, pt_octave=last_fl.octave[m])
+            T, inl, assoc = self._pose_from_assoc(T_pred, fl, ur, assoc)
+            if inl.size > best[1].size:
+                best = (T, inl, assoc)
+            if inl.size >= max(20, 0.3 * m.size):
+                break
+        T, inl, assoc = best
+        if inl.size < 20:  # weak agreement: let descriptor matching + RANSAC decide
+            return None, None
+        return T, assoc
+
+    def _track_local_map(self, T, fl, ur, assoc):
+        """With a pose, find the local map's other points in a tight window, then optimise."""
+        local_pts = self.map.points_of(self._local_keyframes())
+        have = np.zeros(self.map.n_points, bool)
+        have[assoc[assoc >= 0]] = True
+        todo = local_pts[~have[local_pts]]
+        extra = self._search_projection(T, fl, ur, todo, self.map.desc[todo],
+                                        self.p.local_radius, taken=assoc >= 0)
+        merged = np.where(assoc >= 0, assoc, extra)
+        return self._pose_from_assoc(T, fl, ur, merged)
+
+
     def _need_keyframe(self, ts, n_inl, assoc, depth):
+        """ORB-SLAM2's stereo rule (local mapping here is never busy): a keyframe when the frame
+        tracks under 75 % of the reference keyframe's well-observed points, or when too few
+        close points are tracked while many close ones could be added; also after a time gap."""
         ref = self.map.keyframes[-1]
         ids = ref.point_ids[ref.point_ids >= 0]
-        min_obs = 3 if len(self.map.keyframes) > 2 else 2
+        min_obs = 2 if len(self.map.keyframes) > 1 else 1  # seen from two keyframes
         ref_tracked = int((self.map.alive[ids] & (self.map.n_obs[ids] >= min_obs)).sum())
         close = (depth > 0) & (depth < self.p.th_depth_baselines * self.cam.baseline)
         tracked_close = int((close & (assoc >= 0)).sum())
         untracked_close = int((close & (assoc < 0)).sum())
         need_close = tracked_close < 100 and untracked_close > 70
-        return (ts - self.last_kf_time >= self.p.keyframe_max_gap_s
-                or n_inl < 0.75 * ref_tracked or need_close or n_inl < 60)
+        weak = n_inl < 0.75 * ref_tracked or need_close
+        return n_inl > 15 and (weak or ts - self.last_kf_time >= self.p.keyframe_max_gap_s)
 
     def _local_mapping(self, kf):
+        """Local BA over the new keyframe and its best covisible ones; keyframes outside the
+        window that see the same points hold them in place (fixed). Then cull weak points."""
         mp = self.map
         kfs = mp.keyframes
         window_ids = sorted(kf.covisible, key=lambda k: -kf.covisible[k])[:self.p.ba_window - 1]
-        window = [kfs[i] for i in sorted({kf.id, *window_ids})]
-        fixed = {window[0].id} if len(window) > 1 else {kf.id}
-        if kfs[0] in window:
+        window_set = {kf.id, *window_ids}
+        pts = mp.points_of([kfs[i] for i in window_set])
+        # observers outside the window: by shared points with the window
+        inside = np.zeros(mp.n_points, bool)
+        inside[pts] = True
+        others = []
+        for k in {j for i in window_set for j in kfs[i].covisible} - window_set:
+            o = kfs[k]
+            pid = o.point_ids[o.point_ids >= 0]
+            others.append((int(inside[pid].sum()), k))
+        fixed = {k for c, k in sorted(others, reverse=True)[:self.p.ba_fixed] if c > 0}
+        if not fixed:  # gauge: the oldest window keyframe stays put
+            fixed = {min(window_set)} if len(window_set) > 1 else {kf.id}
+        if 0 in window_set:
             fixed.add(0)
-        local_bundle_adjustment(window, fixed, mp, self.cam, self.inv_sigma2)
+        window = [kfs[i] for i in sorted(window_set | fixed)]
+        local_bundle_adjustment(window, fixed, mp, self.cam, self.inv_sigma2, points=pts)
         # cull points that do not get re-observed
         recent = np.flatnonzero(mp.alive[:mp.n_points] & (mp.first_kf[:mp.n_points] <= kf.id - 2)
                                 & (mp.first_kf[:mp.n_points] >= kf.id - 4))
