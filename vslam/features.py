@@ -13,14 +13,12 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
-
-POPCOUNT = np.array([bin(i).count("1") for i in range(256)], np.uint8)
-
 
 def hamming(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamming distances between descriptor arrays broadcast against each other (…×32 uint8)."""
-    return POPCOUNT[np.bitwise_xor(a, b)].sum(-1, dtype=np.int32)
+    a = np.ascontiguousarray(a).view(np.uint64)  # 4 words per descriptor
+    b = np.ascontiguousarray(b).view(np.uint64)
+    return np.bitwise_count(np.bitwise_xor(a, b)).sum(-1, dtype=np.int32)
 
 
 @dataclass
@@ -107,7 +105,9 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
     disp = left.xy[:, None, 0] - right.xy[cand, 0]
     ok = has & (disp >= 0) & (disp < max_disp) & \
         (np.abs(right.octave[cand] - left.octave[:, None]) <= 1)
-    dist = np.where(ok, hamming(left.desc[:, None, :], right.desc[cand]), 999)
+    dist = np.full(ok.shape, 999, np.int32)
+    qi, ci = np.nonzero(ok)  # only plausible pairs: same band, disparity range, octave
+    dist[qi, ci] = hamming(left.desc[qi], right.desc[cand[qi, ci]])
     j = dist.argmin(1)
     best = cand[np.arange(n), j]
     d_best = dist[np.arange(n), j]
@@ -129,15 +129,17 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
     if good.size == 0:
         return ur, depth
     dy = np.arange(-w, w + 1)
-    Lf = left_img.astype(np.float32)
-    Rf = right_img.astype(np.float32)
-    patch = Lf[yi[:, None, None] + dy[None, :, None], xi[:, None, None] + dy[None, None, :]]
+    Li = left_img.astype(np.int16)
+    Ri = right_img.astype(np.int16)
+    patch = Li[yi[:, None, None] + dy[None, :, None], xi[:, None, None] + dy[None, None, :]]
     patch -= patch[:, w:w + 1, w:w + 1]
     sx = np.arange(-w - L, w + L + 1)
-    strip = Rf[yi[:, None, None] + dy[None, :, None], xr[:, None, None] + sx[None, None, :]]
-    win = sliding_window_view(strip, 2 * w + 1, axis=2)  # (n, 11, 11 offsets, 11)
-    win = win - win[:, w:w + 1, :, w:w + 1]
-    sad = np.abs(patch[:, :, None, :] - win).sum(axis=(1, 3))  # (n, 11)
+    strip = Ri[yi[:, None, None] + dy[None, :, None], xr[:, None, None] + sx[None, None, :]]
+    # SAD of the centre-normalised windows (ORB-SLAM's illumination rule) at 2L+1 offsets
+    sad = np.empty((len(good), 2 * L + 1), np.int32)
+    for k in range(2 * L + 1):
+        win = strip[:, :, k:k + 2 * w + 1] - strip[:, w:w + 1, k + w:k + w + 1]
+        sad[:, k] = np.abs(patch - win).sum(axis=(1, 2), dtype=np.int32)
     kbest = sad.argmin(1)
     interior = (kbest > 0) & (kbest < 2 * L)
     kb = np.clip(kbest, 1, 2 * L - 1)

@@ -66,38 +66,41 @@ def optimize_pose(T_wc: np.ndarray, pts_w: np.ndarray, uv: np.ndarray, ur: np.nd
         return T_wc, np.zeros(n, bool)
     st = ur >= 0
     thr = np.where(st, CHI2_STEREO, CHI2_MONO)
+    has_r = cam.bf is not None
     for r in range(rounds):
+        m = inlier
+        Pw, obs, w = pts_w[m], uv[m], inv_sigma2[m]
+        smask = st[m] if has_r else np.zeros(len(Pw), bool)
+        obs_r = np.where(smask, ur[m], 0.0)
+        delta2 = thr[m]
         for _ in range(iters):
-            m = inlier
-            P = pts_w[m] @ T_cw[:3, :3].T + T_cw[:3, 3]
-            X, Y, Z = P[:, 0], P[:, 1], np.maximum(P[:, 2], 1e-6)
-            iz = 1.0 / Z
-            res = [cam.fx * X * iz + cam.cx - uv[m, 0], cam.fy * Y * iz + cam.cy - uv[m, 1]]
-            # d(u,v)/dP, then dP/dξ = [I | -[P]×]
-            Ju = np.stack([cam.fx * iz, np.zeros_like(iz), -cam.fx * X * iz * iz], 1)
-            Jv = np.stack([np.zeros_like(iz), cam.fy * iz, -cam.fy * Y * iz * iz], 1)
-            rows_J = [Ju, Jv]
-            smask = st[m]
-            if cam.bf is not None:
-                res.append(np.where(smask, cam.fx * (X - cam.baseline) * iz + cam.cx - ur[m], 0.0))
-                Jr = np.stack([cam.fx * iz, np.zeros_like(iz),
-                               -cam.fx * (X - cam.baseline) * iz * iz], 1) * smask[:, None]
-                rows_J.append(Jr)
-            E = np.stack(res, 1)  # (k, 2|3)
-            JP = np.stack(rows_J, 1)  # (k, 2|3, 3)
-            Jxi = np.concatenate([JP, -JP @ _hat(P)], axis=2)  # (k, 2|3, 6)
-            w = inv_sigma2[m]
-            chi = np.sqrt(np.maximum((E * E).sum(1) * w, 1e-12))
-            delta = np.sqrt(thr[m])
-            hub = np.where(chi <= delta, 1.0, delta / chi) * w
-            Hm = np.einsum("k,kri,krj->ij", hub, Jxi, Jxi)
-            g = np.einsum("k,kri,kr->i", hub, Jxi, E)
+            P = Pw @ T_cw[:3, :3].T + T_cw[:3, 3]
+            X, Y = P[:, 0], P[:, 1]
+            iz = 1.0 / np.maximum(P[:, 2], 1e-6)
+            zero = np.zeros_like(iz)
+            # rows (u, v, u_right): residuals and d/dP; then d/dξ = [d/dP | P × d/dP]
+            E = np.stack([cam.fx * X * iz + cam.cx - obs[:, 0],
+                          cam.fy * Y * iz + cam.cy - obs[:, 1],
+                          np.where(smask, cam.fx * (X - (cam.baseline or 0.0)) * iz + cam.cx
+                                   - obs_r, 0.0)], 1)
+            JP = np.stack([np.stack([cam.fx * iz, zero, -cam.fx * X * iz * iz], 1),
+                           np.stack([zero, cam.fy * iz, -cam.fy * Y * iz * iz], 1),
+                           np.stack([cam.fx * iz, zero,
+                                     -cam.fx * (X - (cam.baseline or 0.0)) * iz * iz], 1)
+                           * smask[:, None]], 1)  # (k, 3, 3)
+            J = np.concatenate([JP, np.cross(P[:, None, :], JP)], axis=2)  # (k, 3, 6)
+            chi2 = (E * E).sum(1) * w
+            hub = np.where(chi2 <= delta2, 1.0, np.sqrt(delta2 / np.maximum(chi2, 1e-12))) * w
+            sw = np.sqrt(hub)
+            A = (J * sw[:, None, None]).reshape(-1, 6)
+            H = A.T @ A
+            g = A.T @ (E * sw[:, None]).reshape(-1)
             try:
-                dx = -np.linalg.solve(Hm + 1e-9 * np.eye(6), g)
+                dx = -np.linalg.solve(H + 1e-9 * np.eye(6), g)
             except np.linalg.LinAlgError:
                 break
             T_cw = se3_exp(dx) @ T_cw
-            if np.linalg.norm(dx) < 1e-8:
+            if np.abs(dx).max() < 1e-7:
                 break
         chi2, _ = reprojection_chi2(T_cw, pts_w, uv, ur, inv_sigma2, cam)
         inlier = chi2 <= thr

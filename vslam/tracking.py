@@ -5,6 +5,7 @@ tracking loss by a new local map joined to the last good pose."""
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -42,8 +43,10 @@ class Tracker:
             raise ValueError("stereo tracking needs a stereo camera")
         self.cam = camera
         self.p = params or TrackerParams()
-        self.extract = ORBExtractor(ORBParams(n_features=self.p.n_features,
-                                               fast_threshold=self.p.fast_threshold))
+        orb = ORBParams(n_features=self.p.n_features, fast_threshold=self.p.fast_threshold)
+        self.extract = ORBExtractor(orb)
+        self._extract_right = ORBExtractor(orb)  # its own OpenCV object: runs in a thread
+        self._pool = ThreadPoolExecutor(1)  # OpenCV releases the GIL: right image alongside
         self.inv_sigma2 = 1.0 / self.extract.sigma2
         self.map = Map()
         self.state = None
@@ -58,8 +61,9 @@ class Tracker:
 
     # -----------------------------------------------------------------------------------------
     def _frame_features(self, left, right):
+        job = self._pool.submit(self._extract_right, right)
         fl = self.extract(left)
-        fr = self.extract(right)
+        fr = job.result()
         ur, depth = stereo_match(fl, fr, left, right, self.cam.bf, self.extract.scales)
         return fl, ur, depth
 
