@@ -122,15 +122,21 @@ def test_local_bundle_adjustment_converges_to_truth():
 
 
 def test_maps_a_rendered_stretch(stretch, tmp_path):
-    """Smoke test of the whole command on 100 frames (≈ 4 m with a turn): it keeps tracking and
-    writes every output. (Accuracy is measured by tools/bench_vslam.py, not asserted here yet:
-    the tracker still drifts ~0.3 m over this stretch, see the issue notes.)"""
+    """The whole command on 100 frames (about 4 m with a turn): it keeps tracking, writes every
+    output, and the trajectory's ATE stays under 1.5 % of the path length. Why that bound:
+    ORB-SLAM-class stereo odometry drifts about 1 % of distance, and ATE over a stretch is
+    roughly half the end drift; measured here 1.6-2.8 cm on seeds 1-3 (0.4-0.7 %), so the bound
+    has a 2x margin and still fails on any real regression (the tracker before the rigid-pose
+    fix drifted 0.3 m here)."""
     from vslam.slam import run_map
     seq = open_sequence(stretch)
     s = run_map(seq, tmp_path / "map", progress=False)
     assert s["lost_frames"] <= 2 and s["keyframes"] >= 5 and s["map_points"] > 500
     m = s["metrics"]
     assert m["ate_se3"]["n"] >= 98
+    length = seq.ground_truth().path_length()
+    assert 3.0 < length < 6.0
+    assert m["ate_se3"]["rmse"] < 0.015 * length
     for name in ("trajectory.tum", "trajectory.kitti", "keyframes.tum", "map.npz", "points.ply",
                  "stats.json", "metrics.json", "trajectory.png"):
         assert (tmp_path / "map" / name).stat().st_size > 0

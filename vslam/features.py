@@ -43,21 +43,31 @@ class ORBParams:
     n_levels: int = 8
     fast_threshold: int = 12
     cell: int = 32  # grid cell size, pixels
+    oversample: float = 2.0  # corners detected per corner kept (the grid picks among them)
+    fast_threshold_high: int = 0  # > 0: try this threshold first, the low one only if too few
 
 
 class ORBExtractor:
     def __init__(self, p: ORBParams | None = None):
         self.p = p or ORBParams()
         p = self.p
-        self.orb = cv2.ORB_create(nfeatures=int(p.n_features * 2), scaleFactor=p.scale_factor,
-                                  nlevels=p.n_levels, fastThreshold=p.fast_threshold,
-                                  edgeThreshold=19, patchSize=31)
+        self.orb = cv2.ORB_create(nfeatures=int(p.n_features * p.oversample),
+                                  scaleFactor=p.scale_factor, nlevels=p.n_levels,
+                                  fastThreshold=p.fast_threshold, edgeThreshold=19, patchSize=31)
+        self.orb_high = None
+        if p.fast_threshold_high > 0:
+            self.orb_high = cv2.ORB_create(nfeatures=int(p.n_features * p.oversample),
+                                           scaleFactor=p.scale_factor, nlevels=p.n_levels,
+                                           fastThreshold=p.fast_threshold_high, edgeThreshold=19,
+                                           patchSize=31)
         self.scales = (p.scale_factor ** np.arange(p.n_levels)).astype(np.float32)
         self.sigma2 = self.scales ** 2  # measurement variance per level (pixels²)
 
     def __call__(self, gray: np.ndarray) -> Features:
         p = self.p
-        kps = self.orb.detect(gray, None)
+        kps = self.orb_high.detect(gray, None) if self.orb_high is not None else ()
+        if len(kps) < p.n_features * min(p.oversample, 1.5):
+            kps = self.orb.detect(gray, None)
         if not kps:
             return Features.empty()
         xy = cv2.KeyPoint_convert(kps)

@@ -2,6 +2,8 @@
 adjustment with GTSAM stereo factors. The rest of the code speaks numpy."""
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .geometry import inv_pose, rigid
@@ -109,12 +111,70 @@ def optimize_pose(T_wc: np.ndarray, pts_w: np.ndarray, uv: np.ndarray, ur: np.nd
     return inv_pose(rigid(T_cw)), inlier
 
 
-def local_bundle_adjustment(kfs, fixed_ids: set, mp, cam, inv_sigma2_levels: np.ndarray,
-                            iterations: int = 8, points: np.ndarray | None = None):
-    """Jointly refine the poses of ``kfs`` (those in ``fixed_ids`` held fixed) and the map points
-    they observe (or only ``points``), with GTSAM stereo (and mono) factors under a Huber kernel.
-    Afterwards observations with chi² over the 95 % threshold are dropped. Returns the number
-    removed."""
+@dataclass
+class BAProblem:
+    """A snapshot of one local BA: plain arrays, so it can be solved in another thread while
+    tracking goes on. Observation arrays are aligned: keyframe id, feature index, point id,
+    u, v, u_right (-1 = mono), pyramid level."""
+    poses: dict  # keyframe id -> 4×4 T_wc
+    fixed: set
+    points: np.ndarray  # point ids
+    xyz: np.ndarray  # their positions
+    kf: np.ndarray
+    feat: np.ndarray
+    pid: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    ur: np.ndarray
+    level: np.ndarray
+
+
+@dataclass
+class BAResult:
+    poses: dict  # moved keyframes: id -> (old T_wc, new T_wc)
+    points: np.ndarray
+    xyz: np.ndarray
+    outliers: np.ndarray  # indices into the problem's observation arrays
+
+
+def ba_problem(kfs, fixed_ids: set, mp, points: np.ndarray | None = None) -> BAProblem | None:
+    """Observations of ``points`` (default: every live point the keyframes see) in ``kfs``."""
+    use = np.zeros(mp.n_points, bool)
+    if points is None:
+        for kf in kfs:
+            use[kf.point_ids[kf.point_ids >= 0]] = True
+    else:
+        use[points] = True
+    use &= mp.alive[:mp.n_points]
+    parts = []
+    for kf in kfs:
+        j = np.flatnonzero(kf.point_ids >= 0)
+        j = j[use[kf.point_ids[j]]]
+        if j.size:
+            parts.append((kf, j))
+    if not parts:
+        return None
+    cat = np.concatenate
+    pid = cat([kf.point_ids[j] for kf, j in parts])
+    pts = np.unique(pid)
+    fixed = {kf.id for kf, _ in parts if kf.id in fixed_ids}
+    if not fixed:  # gauge: at least one pose fixed
+        fixed = {parts[0][0].id}
+    return BAProblem(
+        poses={kf.id: kf.T_wc.copy() for kf, _ in parts}, fixed=fixed, points=pts,
+        xyz=mp.xyz[pts].copy(), kf=cat([np.full(j.size, kf.id) for kf, j in parts]),
+        feat=cat([j for _, j in parts]), pid=pid,
+        u=cat([kf.xy[j, 0] for kf, j in parts]).astype(np.float64),
+        v=cat([kf.xy[j, 1] for kf, j in parts]).astype(np.float64),
+        ur=cat([kf.ur[j] for kf, j in parts]).astype(np.float64),
+        level=cat([kf.octave[j] for kf, j in parts]))
+
+
+def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
+             iterations: int = 8) -> BAResult | None:
+    """GTSAM Levenberg–Marquardt on stereo (and mono) reprojection factors under a Huber kernel;
+    afterwards observations with chi² over the 95 % threshold are reported as outliers. Touches
+    nothing but ``prob`` (GTSAM releases the GIL while it optimises)."""
     import gtsam
     from gtsam.symbol_shorthand import L, X
     K = gtsam.Cal3_S2Stereo(cam.fx, cam.fy, 0.0, cam.cx, cam.cy, cam.baseline)
@@ -127,66 +187,72 @@ def local_bundle_adjustment(kfs, fixed_ids: set, mp, cam, inv_sigma2_levels: np.
                for s in inv_sigma2_levels]
     noise_m = [gtsam.noiseModel.Robust.Create(hub_m, gtsam.noiseModel.Isotropic.Sigma(2, 1 / np.sqrt(s)))
                for s in inv_sigma2_levels]
-    use = np.zeros(mp.n_points, bool)
-    if points is None:
-        for kf in kfs:
-            use[kf.point_ids[kf.point_ids >= 0]] = True
-    else:
-        use[points] = True
-    use &= mp.alive[:mp.n_points]
-    obs = []  # (keyframe, feature indices)
-    for kf in kfs:
-        j = np.flatnonzero(kf.point_ids >= 0)
-        j = j[use[kf.point_ids[j]]]
-        if j.size:
-            obs.append((kf, j))
-    if not obs:
-        return 0
-    seen = np.zeros(mp.n_points, bool)
-    for kf, j in obs:
-        values.insert(X(kf.id), gtsam.Pose3(kf.T_wc))
-        if kf.id in fixed_ids:
-            graph.add(gtsam.NonlinearEqualityPose3(X(kf.id), gtsam.Pose3(kf.T_wc)))
-        seen[kf.point_ids[j]] = True
-    pts = np.flatnonzero(seen)
-    for p in pts.tolist():
-        values.insert(L(p), mp.xyz[p])
-    for kf, j in obs:
-        xk = X(kf.id)
-        xy, ur, lv, pid = kf.xy[j].tolist(), kf.ur[j].tolist(), kf.octave[j].tolist(), kf.point_ids[j].tolist()
-        for (u, v), r, lvl, p in zip(xy, ur, lv, pid):
-            if r >= 0:
-                graph.add(gtsam.GenericStereoFactor3D(gtsam.StereoPoint2(u, r, v), noise_s[lvl],
-                                                      xk, L(p), K))
-            else:
-                graph.add(gtsam.GenericProjectionFactorCal3_S2(np.array([u, v]), noise_m[lvl],
-                                                               xk, L(p), Km))
-    kfs = [kf for kf, _ in obs]
-    # gauge: at least one pose fixed
-    if not any(k.id in fixed_ids for k in kfs):
-        graph.add(gtsam.NonlinearEqualityPose3(X(kfs[0].id), gtsam.Pose3(kfs[0].T_wc)))
+    # fixed poses: a very tight prior (a hard NonlinearEquality forces slow QR elimination)
+    tight = gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)
+    for k, T in prob.poses.items():
+        values.insert(X(k), gtsam.Pose3(T))
+        if k in prob.fixed:
+            graph.add(gtsam.PriorFactorPose3(X(k), gtsam.Pose3(T), tight))
+    for p, xyz in zip(prob.points.tolist(), prob.xyz):
+        values.insert(L(p), xyz)
+    for k, p, u, v, r, lvl in zip(prob.kf.tolist(), prob.pid.tolist(), prob.u.tolist(),
+                                  prob.v.tolist(), prob.ur.tolist(), prob.level.tolist()):
+        if r >= 0:
+            graph.add(gtsam.GenericStereoFactor3D(gtsam.StereoPoint2(u, r, v), noise_s[lvl],
+                                                  X(k), L(p), K))
+        else:
+            graph.add(gtsam.GenericProjectionFactorCal3_S2(np.array([u, v]), noise_m[lvl],
+                                                           X(k), L(p), Km))
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(iterations)
     try:
-        result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+        optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+        result = optimizer.optimize()
     except RuntimeError:
-        return 0
-    for kf in kfs:
-        if kf.id not in fixed_ids:
-            kf.T_wc = result.atPose3(X(kf.id)).matrix()
-    for p in pts.tolist():
-        mp.xyz[p] = result.atPoint3(L(p))
-    # drop outlier observations
+        return None
+    poses = {k: (T, result.atPose3(X(k)).matrix()) for k, T in prob.poses.items()
+             if k not in prob.fixed}
+    prob.iterations = optimizer.iterations()
+    xyz = np.stack([result.atPoint3(L(p)) for p in prob.points.tolist()])
+    # outlier observations, with the optimised values
+    where = {p: i for i, p in enumerate(prob.points.tolist())}
+    Pi = np.fromiter((where[p] for p in prob.pid.tolist()), np.int64, len(prob.pid))
+    outliers = []
+    for k in prob.poses:
+        o = np.flatnonzero(prob.kf == k)
+        T = poses[k][1] if k in poses else prob.poses[k]
+        chi2, st = reprojection_chi2(inv_pose(T), xyz[Pi[o]], np.stack([prob.u[o], prob.v[o]], 1),
+                                     prob.ur[o], inv_sigma2_levels[prob.level[o]], cam)
+        outliers.append(o[chi2 > np.where(st, CHI2_STEREO, CHI2_MONO)])
+    return BAResult(poses, prob.points, xyz, np.concatenate(outliers))
+
+
+def apply_ba(prob: BAProblem, res: BAResult, mp, keyframes) -> int:
+    """Write a solved BA back into the map. Points culled meanwhile stay culled; observations
+    changed meanwhile are left alone. Returns the number of outlier observations removed."""
+    for k, (_, T) in res.poses.items():
+        keyframes[k].T_wc = T
+    alive = mp.alive[res.points]
+    mp.xyz[res.points[alive]] = res.xyz[alive]
     removed = 0
-    for kf, j in obs:
-        j = j[kf.point_ids[j] >= 0]
-        ids = kf.point_ids[j]
-        chi2, st = reprojection_chi2(inv_pose(kf.T_wc), mp.xyz[ids], kf.xy[j], kf.ur[j],
-                                     inv_sigma2_levels[kf.octave[j]], cam)
-        bad = chi2 > np.where(st, CHI2_STEREO, CHI2_MONO)
-        bad |= ~mp.alive[ids]
-        if bad.any():
-            np.subtract.at(mp.n_obs, ids[bad], 1)
-            kf.point_ids[j[bad]] = -1
-            removed += int(bad.sum())
+    for i in res.outliers.tolist():
+        kf, j, p = keyframes[int(prob.kf[i])], int(prob.feat[i]), int(prob.pid[i])
+        if kf.point_ids[j] == p:
+            kf.point_ids[j] = -1
+            mp.n_obs[p] -= 1
+            removed += 1
     return removed
+
+
+def local_bundle_adjustment(kfs, fixed_ids: set, mp, cam, inv_sigma2_levels: np.ndarray,
+                            iterations: int = 8, points: np.ndarray | None = None) -> int:
+    """Jointly refine the poses of ``kfs`` (those in ``fixed_ids`` held fixed) and the map points
+    they observe (or only ``points``), synchronously. Returns the number of outlier observations
+    removed."""
+    prob = ba_problem(kfs, fixed_ids, mp, points)
+    if prob is None:
+        return 0
+    res = solve_ba(prob, cam, inv_sigma2_levels, iterations)
+    if res is None:
+        return 0
+    return apply_ba(prob, res, mp, {kf.id: kf for kf in kfs})

@@ -66,8 +66,7 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
         from tqdm import tqdm
         bar = tqdm(total=n, desc="map", unit="frame", mininterval=0.5, disable=None)
     t_start = time.perf_counter()
-    for i in range(n):
-        f = seq[i]
+    for i, f in enumerate(seq.prefetch(range(n), depth=False)):
         info = tracker.track(i, f.timestamp, f.left_gray, f.right_gray)
         kfs = tracker.map.keyframes
         if info["pose"] is not None and kfs:
@@ -79,6 +78,7 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
         if bar is not None:
             bar.update(1)
             bar.set_postfix(state=info["state"], kf=len(kfs), pts=int(tracker.map.alive.sum()))
+    tracker.finish()
     wall = time.perf_counter() - t_start
     if bar is not None:
         bar.close()

@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 from .features import ORBExtractor, ORBParams, hamming, stereo_match
 from .geometry import inv_pose, rigid
 from .map import KeyFrame, Map
-from .optimize import local_bundle_adjustment, optimize_pose
+from .optimize import apply_ba, ba_problem, optimize_pose, solve_ba
 
 OK, LOST, INIT = "tracking", "lost", "initialised"
 
@@ -24,6 +24,8 @@ OK, LOST, INIT = "tracking", "lost", "initialised"
 class TrackerParams:
     n_features: int = 2000
     fast_threshold: int = 7  # low: the grid keeps each cell's strongest corners anyway
+    fast_threshold_high: int = 0
+    oversample: float = 2.0
     th_depth_baselines: float = 40.0  # "close" points: depth below this many baselines
     motion_radius: float = 15.0  # frame-to-frame search radius, pixels at level 0
     local_radius: float = 4.0  # local-map search radius from the tracked pose, pixels at level 0
@@ -33,8 +35,9 @@ class TrackerParams:
     local_keyframes: int = 12  # keyframes whose points form the local map
     ba_window: int = 7  # keyframes optimised in local BA (their other observers are held fixed)
     ba_fixed: int = 10  # at most this many fixed observer keyframes
-    max_new_points: int = 600
+    max_new_points: int = 800
     keyframe_max_gap_s: float = 1.0
+    async_mapping: bool = False  # local BA in a background thread (on 2 cores: no faster, and not deterministic)
 
 
 class Tracker:
@@ -43,10 +46,14 @@ class Tracker:
             raise ValueError("stereo tracking needs a stereo camera")
         self.cam = camera
         self.p = params or TrackerParams()
-        orb = ORBParams(n_features=self.p.n_features, fast_threshold=self.p.fast_threshold)
+        orb = ORBParams(n_features=self.p.n_features, fast_threshold=self.p.fast_threshold,
+                        oversample=self.p.oversample, fast_threshold_high=self.p.fast_threshold_high)
         self.extract = ORBExtractor(orb)
         self._extract_right = ORBExtractor(orb)  # its own OpenCV object: runs in a thread
         self._pool = ThreadPoolExecutor(1)  # OpenCV releases the GIL: right image alongside
+        self._ba_pool = ThreadPoolExecutor(1) if self.p.async_mapping else None
+        self._ba = None  # (problem, future, keyframe id) of the BA in flight
+        self._ba_pending = None
         self.inv_sigma2 = 1.0 / self.extract.sigma2
         self.map = Map()
         self.state = None
@@ -60,8 +67,8 @@ class Tracker:
         self.last_frame = None  # (features, point id per feature) of the last tracked frame
 
     # -----------------------------------------------------------------------------------------
-    def _frame_features(self, left, right):
-        job = self._pool.submit(self._extract_right, right)
+    def _frame_features(self, left, right, job=None):
+        job = job or self._pool.submit(self._extract_right, right)
         fl = self.extract(left)
         fr = job.result()
         ur, depth = stereo_match(fl, fr, left, right, self.cam.bf, self.extract.scales)
@@ -219,7 +226,9 @@ class Tracker:
 
     def track(self, frame_idx: int, ts: float, left: np.ndarray, right: np.ndarray) -> dict:
         t0 = time.perf_counter()
-        fl, ur, depth = self._frame_features(left, right)
+        job = self._pool.submit(self._extract_right, right)
+        self._poll_mapping()
+        fl, ur, depth = self._frame_features(left, right, job)
         self._tree = None
         info = dict(frame=frame_idx, timestamp=ts, features=len(fl),
                     stereo=int((depth > 0).sum()), keyframe=False)
@@ -267,7 +276,7 @@ class Tracker:
         if self._need_keyframe(ts, inl.size, assoc, depth):
             kf = self._new_keyframe(frame_idx, ts, T, fl, ur, depth, assoc)
             self.last_kf_time = ts
-            self._local_mapping(kf)
+            self._local_mapping(kf)  # may move the keyframe now (synchronous) or later
             self.T_last = kf.T_wc.copy()
             info["pose"] = kf.T_wc.copy()
             info["keyframe"] = True
@@ -333,7 +342,12 @@ class Tracker:
 
     def _local_mapping(self, kf):
         """Local BA over the new keyframe and its best covisible ones; keyframes outside the
-        window that see the same points hold them in place (fixed). Then cull weak points."""
+        window that see the same points hold them in place (fixed). In a background thread when
+        ``async_mapping`` (GTSAM releases the GIL), else here and now; one BA at a time, and a
+        keyframe that arrives meanwhile gets the next one."""
+        if self._ba is not None:
+            self._ba_pending = kf
+            return
         mp = self.map
         kfs = mp.keyframes
         window_ids = sorted(kf.covisible, key=lambda k: -kf.covisible[k])[:self.p.ba_window - 1]
@@ -352,11 +366,42 @@ class Tracker:
             fixed = {min(window_set)} if len(window_set) > 1 else {kf.id}
         if 0 in window_set:
             fixed.add(0)
-        window = [kfs[i] for i in sorted(window_set | fixed)]
-        local_bundle_adjustment(window, fixed, mp, self.cam, self.inv_sigma2, points=pts)
+        prob = ba_problem([kfs[i] for i in sorted(window_set | fixed)], fixed, mp, points=pts)
+        if prob is None:
+            return
+        job = (self._ba_pool.submit(solve_ba, prob, self.cam, self.inv_sigma2)
+               if self._ba_pool is not None else None)
+        self._ba = (prob, job, kf.id)
+        if job is None:
+            self._finish_ba(solve_ba(prob, self.cam, self.inv_sigma2))
+
+    def _poll_mapping(self, wait: bool = False):
+        """Apply a finished background BA (and start the pending one)."""
+        while self._ba is not None and self._ba[1] is not None and (wait or self._ba[1].done()):
+            self._finish_ba(self._ba[1].result())
+            if not wait:
+                break
+
+    def _finish_ba(self, res):
+        prob, _, kf_id = self._ba
+        self._ba = None
+        mp = self.map
+        if res is not None:
+            last_kf = mp.keyframes[-1]
+            T_old = last_kf.T_wc.copy()
+            apply_ba(prob, res, mp, mp.keyframes)
+            if self.T_last is not None:  # the last frame follows its reference keyframe
+                self.T_last = rigid(last_kf.T_wc @ inv_pose(T_old) @ self.T_last)
         # cull points that do not get re-observed
-        recent = np.flatnonzero(mp.alive[:mp.n_points] & (mp.first_kf[:mp.n_points] <= kf.id - 2)
-                                & (mp.first_kf[:mp.n_points] >= kf.id - 4))
+        recent = np.flatnonzero(mp.alive[:mp.n_points] & (mp.first_kf[:mp.n_points] <= kf_id - 2)
+                                & (mp.first_kf[:mp.n_points] >= kf_id - 4))
         ratio = mp.found[recent] / np.maximum(mp.visible[recent], 1)
         bad = recent[(ratio < 0.25) | (mp.n_obs[recent] < 2)]
         mp.remove_points(bad)
+        pending, self._ba_pending = self._ba_pending, None
+        if pending is not None:
+            self._local_mapping(pending)
+
+    def finish(self):
+        """Wait for background mapping and apply it (call once after the last frame)."""
+        self._poll_mapping(wait=True)

@@ -154,11 +154,15 @@ class Sequence:
         return len(self.timestamps)
 
     def __getitem__(self, i: int) -> Frame:
+        return self.frame(i)
+
+    def frame(self, i: int, depth: bool = True) -> Frame:
+        """Frame ``i``; ``depth=False`` skips reading the depth image."""
         n = len(self)
         if not -n <= i < n:
             raise IndexError(f"frame {i} out of range (sequence has {n} frames)")
         i %= n
-        frame = self._load(i)
+        frame = self._load(i, depth)
         frame.index, frame.timestamp = i, float(self.timestamps[i])
         if self._gt is not None:
             frame.pose = self._gt[i]
@@ -169,7 +173,23 @@ class Sequence:
         for i in range(len(self)):
             yield self[i]
 
-    def _load(self, i: int) -> Frame:  # pragma: no cover - abstract
+    def prefetch(self, indices, ahead: int = 3, depth: bool = True):
+        """Frames at ``indices``, read ``ahead`` frames in advance by a background thread (image
+        decoding releases the GIL). ``depth=False`` skips depth images."""
+        from collections import deque
+        from concurrent.futures import ThreadPoolExecutor
+        indices = list(indices)
+
+        def load(i):
+            return self.frame(i, depth)
+        with ThreadPoolExecutor(1) as pool:
+            queue = deque(pool.submit(load, i) for i in indices[:ahead])
+            for k in range(len(indices)):
+                if k + ahead < len(indices):
+                    queue.append(pool.submit(load, indices[k + ahead]))
+                yield queue.popleft().result()
+
+    def _load(self, i: int, depth: bool = True) -> Frame:  # pragma: no cover - abstract
         raise NotImplementedError
 
     @property
@@ -246,10 +266,11 @@ class ImagePairSequence(Sequence):
         d[~np.isfinite(d)] = 0
         return d
 
-    def _load(self, i):
+    def _load(self, i, depth=True):
         left = read_image(self.left_files[i], self.color)
         right = read_image(self.right_files[i], self.color) if self.right_files else None
-        depth = self._read_depth(self.depth_files[i]) if self.depth_files else None
+        depth = (self._read_depth(self.depth_files[i]) if self.depth_files and depth
+                 else None)
         return Frame(i, 0.0, left, right, depth)
 
 
@@ -437,7 +458,7 @@ class EurocSequence(ImagePairSequence):
         # no interpolation across gaps in GT (EuRoC GT: 20-200 Hz)
         return poses_at(traj.timestamps, poses, ts, max_gap=0.11)
 
-    def _load(self, i):
+    def _load(self, i, depth=True):
         f = super()._load(i)
         f.left = cv2.remap(f.left, *self._maps[0], cv2.INTER_LINEAR)
         if f.right is not None:
