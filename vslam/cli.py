@@ -116,6 +116,19 @@ def cmd_depth(args) -> int:
     return 0
 
 
+def cmd_posegraph(args) -> int:
+    from .posegraph import run_posegraph
+    if args.max_iterations < 1:
+        raise VslamError("--max-iterations must be at least 1")
+    r = run_posegraph(args.file, args.out, args.init, args.max_iterations, args.force)
+    print(f"{r['poses']} poses, {r['edges']} edges ({r['dim']}D), init {r['init']}: "
+          f"SE-Sync F {r['initial_F']:.6g} -> {r['F']:.6g}; GTSAM error "
+          f"{r['gtsam_initial_error']:.6g} -> {r['gtsam_error']:.6g} in {r['iterations']} "
+          f"iterations, {r['wall_s']:.2f} s")
+    print(f"wrote {args.out}/ (optimized.g2o, report.json, posegraph.png)")
+    return 0
+
+
 def cmd_info(args) -> int:
     from .io.sequence import open_sequence
     seq = open_sequence(args.seq, settings=args.settings)
@@ -223,6 +236,21 @@ def build_parser() -> argparse.ArgumentParser:
     dp.add_argument("--force", action="store_true")
     dp.add_argument("--quiet", action="store_true")
     dp.set_defaults(func=cmd_depth)
+
+    pg = sub.add_parser("posegraph", help="optimise a g2o pose graph (2D or 3D)",
+                        description="Pose-graph optimisation of a g2o file (EDGE_SE2, "
+                        "EDGE_SE3:QUAT) with the back end's GTSAM code: chordal initialisation "
+                        "(InitializePose3 / LAGO), then Levenberg-Marquardt. Writes the "
+                        "optimised graph, report.json (GTSAM error, SE-Sync objective F, "
+                        "iterations, time) and a plot.")
+    pg.add_argument("file", help="g2o file")
+    pg.add_argument("--out", required=True)
+    pg.add_argument("--init", choices=["chordal", "file"], default="chordal",
+                    help="start from the chordal relaxation (default) or the file's own "
+                    "vertices (odometry when it has none)")
+    pg.add_argument("--max-iterations", type=int, default=100)
+    pg.add_argument("--force", action="store_true")
+    pg.set_defaults(func=cmd_posegraph)
 
     i = sub.add_parser("info", help="describe a sequence folder (any supported kind)")
     i.add_argument("seq")

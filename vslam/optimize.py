@@ -256,3 +256,86 @@ def local_bundle_adjustment(kfs, fixed_ids: set, mp, cam, inv_sigma2_levels: np.
     if res is None:
         return 0
     return apply_ba(prob, res, mp, {kf.id: kf for kf in kfs})
+
+
+# ---------------------------------------------------------------------------------------------
+# pose graphs
+_SWAP = np.block([[np.zeros((3, 3)), np.eye(3)], [np.eye(3), np.zeros((3, 3))]])
+
+
+def _pg_factors(g, prior_on, diagonal=False):
+    """GTSAM between factors of a pose graph (g2o information → GTSAM tangent order) and a
+    prior on the anchor vertices. ``diagonal``: keep only the information's diagonal (LAGO
+    accepts nothing else)."""
+    import gtsam
+    graph = gtsam.NonlinearFactorGraph()
+    if g.dim == 2:
+        for i, j, Z, info in g.edges:
+            noise = (gtsam.noiseModel.Diagonal.Precisions(np.diag(info)) if diagonal
+                     else gtsam.noiseModel.Gaussian.Information(info))
+            graph.add(gtsam.BetweenFactorPose2(i, j, gtsam.Pose2(Z[0, 2], Z[1, 2],
+                                                                 np.arctan2(Z[1, 0], Z[0, 0])),
+                                               noise))
+        for k in prior_on:
+            graph.add(gtsam.PriorFactorPose2(k, gtsam.Pose2(), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))
+    else:
+        for i, j, Z, info in g.edges:  # g2o: (t, r); GTSAM Pose3 tangent: (r, t)
+            graph.add(gtsam.BetweenFactorPose3(i, j, gtsam.Pose3(Z), gtsam.noiseModel.Gaussian
+                                               .Information(_SWAP @ info @ _SWAP.T)))
+        for k in prior_on:
+            graph.add(gtsam.PriorFactorPose3(k, gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)))
+    return graph
+
+
+def _to_values(g, poses):
+    import gtsam
+    v = gtsam.Values()
+    for k in g.ids:
+        T = poses[k]
+        if g.dim == 2:
+            v.insert(k, gtsam.Pose2(T[0, 2], T[1, 2], np.arctan2(T[1, 0], T[0, 0])))
+        else:
+            v.insert(k, gtsam.Pose3(T))
+    return v
+
+
+def _from_values(g, values):
+    if g.dim == 2:
+        return {k: values.atPose2(k).matrix() for k in g.ids}
+    return {k: values.atPose3(k).matrix() for k in g.ids}
+
+
+def chordal_initialization(g, anchor) -> dict:
+    """Rotations by chordal relaxation then translations by linear least squares: GTSAM's
+    InitializePose3 (3D) or LAGO (2D, on the information matrices' diagonals), anchored at
+    ``anchor`` = identity."""
+    import gtsam
+    graph = _pg_factors(g, [anchor], diagonal=True)
+    values = (gtsam.lago.initialize(graph) if g.dim == 2
+              else gtsam.InitializePose3.initialize(graph))
+    return _from_values(g, values)
+
+
+def optimize_pose_graph(g, initial: dict, anchor, max_iterations: int = 100,
+                        relative_tol: float = 1e-7) -> tuple[dict, dict]:
+    """Levenberg–Marquardt on the pose graph from ``initial``; the anchor vertex is held at its
+    initial pose. Returns (poses, info with the final GTSAM error and iterations)."""
+    import gtsam
+    graph = _pg_factors(g, [])
+    T0 = initial[anchor]
+    noise = gtsam.noiseModel.Isotropic.Sigma(3 if g.dim == 2 else 6, 1e-6)
+    if g.dim == 2:
+        graph.add(gtsam.PriorFactorPose2(anchor, gtsam.Pose2(T0[0, 2], T0[1, 2],
+                                                             np.arctan2(T0[1, 0], T0[0, 0])), noise))
+    else:
+        graph.add(gtsam.PriorFactorPose3(anchor, gtsam.Pose3(T0), noise))
+    values = _to_values(g, initial)
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(max_iterations)
+    params.setRelativeErrorTol(relative_tol)
+    opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+    err0 = graph.error(values)
+    result = opt.optimize()
+    return _from_values(g, result), dict(initial_error=float(err0),
+                                         final_error=float(graph.error(result)),
+                                         iterations=int(opt.iterations()))

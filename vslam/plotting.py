@@ -37,3 +37,26 @@ def plot_trajectory_errors(path, ref: np.ndarray, est: np.ndarray, errors: np.nd
     ax1.set_title("error along the path")
     save_figure(fig, path)
     plt.close(fig)
+
+
+def plot_pose_graph(path, g, initial: dict, final: dict, title: str) -> None:
+    """Top view of a pose graph: initial guess and optimised poses, loop edges in grey."""
+    d = g.dim
+    P0 = np.array([initial[k][:d, d] for k in g.ids])
+    P1 = np.array([final[k][:d, d] for k in g.ids])
+    a, b = (0, 1) if d == 2 else top_view_axes(P1)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5.5))
+    index = {k: n for n, k in enumerate(g.ids)}
+    for ax, P, name in ((axes[0], P0, "initial guess"), (axes[1], P1, "optimised")):
+        loops = [(index[i], index[j]) for i, j, _, _ in g.edges if abs(index[i] - index[j]) > 1]
+        if loops:
+            seg = np.array([[P[i, [a, b]], P[j, [a, b]]] for i, j in loops[:5000]])
+            from matplotlib.collections import LineCollection
+            ax.add_collection(LineCollection(seg, colors="0.8", linewidths=0.3))
+        ax.plot(P[:, a], P[:, b], "-", color="tab:blue", lw=0.6)
+        ax.set_title(name)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("xyz"[a])
+        ax.set_ylabel("xyz"[b])
+    fig.suptitle(title)
+    save_figure(fig, path)
