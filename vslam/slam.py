@@ -99,7 +99,16 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
     stamps = np.array(stamps)
     lost = np.array(lost)
     tracked = Trajectory(stamps[~lost], poses[~lost])
+    loops = []
+    if tracker.loop is not None:
+        for lp in tracker.loop.loops:
+            loops.append(dict(query_keyframe=lp.query, match_keyframe=lp.match,
+                              query_frame=kfs[lp.query].frame, match_frame=kfs[lp.match].frame,
+                              inliers=lp.inliers, correction_m=lp.correction_m,
+                              correction_deg=lp.correction_deg,
+                              T_match_query=lp.T_match_query.tolist()))
     summary = dict(frames=n, keyframes=len(kfs), map_points=int(tracker.map.alive.sum()),
+                   loops=len(loops),
                    lost_frames=int(lost.sum()), resets=tracker.resets, wall_s=wall,
                    ms_per_frame=1000 * wall / max(n, 1),
                    peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
@@ -114,7 +123,7 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
         for r, l in zip(rows, lost):
             r["lost"] = bool(l)
         write_json(tmp / "stats.json", dict(sequence=str(seq.path), summary=summary,
-                                            frames=rows))
+                                            loops=loops, frames=rows))
         gt = seq.ground_truth()
         metrics = None
         if gt is not None and len(tracked) >= 3:

@@ -37,6 +37,7 @@ class TrackerParams:
     ba_fixed: int = 10  # at most this many fixed observer keyframes
     max_new_points: int = 800
     keyframe_max_gap_s: float = 1.0
+    loop_closing: bool = True
     async_mapping: bool = False  # local BA in a background thread (on 2 cores: no faster, and not deterministic)
 
 
@@ -54,6 +55,10 @@ class Tracker:
         self._ba_pool = ThreadPoolExecutor(1) if self.p.async_mapping else None
         self._ba = None  # (problem, future, keyframe id) of the BA in flight
         self._ba_pending = None
+        self.loop = None
+        if self.p.loop_closing:
+            from .loop import LoopCloser
+            self.loop = LoopCloser(self)
         self.inv_sigma2 = 1.0 / self.extract.sigma2
         self.map = Map()
         self.state = None
@@ -222,16 +227,22 @@ class Tracker:
         self.last_frame = (fl, kf.point_ids.copy())
         self.T_last = T_wc.copy()
         self.last_kf_time = ts
+        if self.loop is not None:
+            self.loop.on_keyframe(kf)
         return True
 
     def track(self, frame_idx: int, ts: float, left: np.ndarray, right: np.ndarray) -> dict:
         t0 = time.perf_counter()
         job = self._pool.submit(self._extract_right, right)
         self._poll_mapping()
+        if self.loop is not None and self._ba is None:
+            info_loop = self.loop.poll()
+        else:
+            info_loop = False
         fl, ur, depth = self._frame_features(left, right, job)
         self._tree = None
         info = dict(frame=frame_idx, timestamp=ts, features=len(fl),
-                    stereo=int((depth > 0).sum()), keyframe=False)
+                    stereo=int((depth > 0).sum()), keyframe=False, loop_corrected=info_loop)
         if self.state in (None, LOST):
             base = self.last_good if self.state == LOST else np.eye(4)
             if self._initialise(frame_idx, ts, fl, ur, depth, base):
@@ -279,6 +290,10 @@ class Tracker:
             self._local_mapping(kf)  # may move the keyframe now (synchronous) or later
             self.T_last = kf.T_wc.copy()
             info["pose"] = kf.T_wc.copy()
+            if self.loop is not None:
+                n_loops = len(self.loop.loops)
+                self.loop.on_keyframe(kf)
+                info["loop"] = len(self.loop.loops) > n_loops
             info["keyframe"] = True
             assoc = kf.point_ids
         self.last_frame = (fl, assoc.copy())
@@ -403,5 +418,8 @@ class Tracker:
             self._local_mapping(pending)
 
     def finish(self):
-        """Wait for background mapping and apply it (call once after the last frame)."""
+        """Wait for background mapping and loop correction and apply them (call once after
+        the last frame)."""
         self._poll_mapping(wait=True)
+        if self.loop is not None:
+            self.loop.finish()

@@ -1,0 +1,282 @@
+"""Loop closing: place-recognition candidates, geometric verification, consistency over
+consecutive keyframes, a plausibility test against odometry drift, then a GTSAM pose graph of
+all keyframes (in a background thread: GTSAM releases the GIL) whose result moves every
+keyframe, and every map point with its reference keyframe.
+
+Verification of a candidate keyframe C for the new keyframe Q: Q's features are matched by
+descriptor (ratio test) to the map points of C and its covisible keyframes, PnP-RANSAC gives Q's
+pose in the old map, robust stereo pose optimisation refines it, a projection search from that
+pose adds the group's other points, and a second optimisation must keep ``min_inliers`` spread
+over the image. A loop is accepted only when ``consistency`` consecutive keyframes verify with
+corrections that agree, and the correction is no larger than the drift odometry could have
+accumulated over the path between C and Q (repeated rooms and identical furniture give
+verifiable but impossible corrections).
+"""
+from __future__ import annotations
+
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .geometry import inv_pose, rigid, rotation_angle
+from .optimize import optimize_pose
+from .place import PlaceIndex
+
+
+@dataclass
+class LoopParams:
+    min_kf_gap: int = 15  # candidates are at least this many keyframes older
+    min_age_s: float = 10.0  # ... and this many seconds older
+    n_candidates: int = 3
+    min_matches: int = 30
+    min_inliers: int = 50
+    min_cells: int = 6  # inliers must cover this many cells of a 4×4 image grid
+    consistency: int = 2  # consecutive keyframes that verify with agreeing corrections
+    agree_m: float = 0.15
+    agree_deg: float = 3.0
+    drift_m: float = 0.3  # allowed correction: drift_m + drift_per_m · path between C and Q
+    drift_per_m: float = 0.05
+    drift_deg: float = 5.0
+    drift_deg_per_m: float = 0.5
+    odom_sigma_m: float = 0.02
+    odom_sigma_deg: float = 0.5
+    covis_edges: int = 100  # covisibility edges between keyframes sharing this many points
+
+
+@dataclass
+class Loop:
+    query: int  # keyframe ids
+    match: int
+    T_match_query: np.ndarray  # relative pose measured by verification
+    inliers: int
+    correction_m: float
+    correction_deg: float
+    time_s: float
+
+
+def _grid_cells(xy, w, h, n=4):
+    c = np.minimum((xy[:, 0] * n / w).astype(int), n - 1) + n * np.minimum(
+        (xy[:, 1] * n / h).astype(int), n - 1)
+    return len(np.unique(c))
+
+
+class LoopCloser:
+    def __init__(self, tracker, params: LoopParams | None = None, background: bool = True):
+        self.t = tracker
+        self.p = params or LoopParams()
+        self.index = PlaceIndex()
+        self.loops: list[Loop] = []
+        self.rejected = dict(consistency=0, drift=0, geometry=0)
+        self._streak = []  # recent verified (query, match, correction)
+        self._pool = ThreadPoolExecutor(1) if background else None
+        self._job = None
+        self._path = [0.0]  # cumulative keyframe path length
+
+    # ------------------------------------------------------------------------------------
+    def on_keyframe(self, kf) -> None:
+        kfs = self.t.map.keyframes
+        if kf.id > 0:
+            self._path.append(self._path[-1] + float(np.linalg.norm(
+                kf.T_wc[:3, 3] - kfs[kf.id - 1].T_wc[:3, 3])))
+        self.index.add(kf.id, kf.desc)
+        if self._job is not None:  # one correction at a time
+            return
+        found = None
+        for cand in self._candidates(kf):
+            res = self._verify(kf, cand)
+            if res is not None:
+                found = (cand, *res)
+                break
+        if found is None:
+            self._streak = [s for s in self._streak if kf.id - s[0] <= 2]
+            return
+        cand, T_wq, assoc, n_inl = found
+        C = rigid(T_wq @ inv_pose(kf.T_wc))  # correction of the query's pose
+        dist = self._path[kf.id] - self._path[cand.id]
+        cm, cdeg = float(np.linalg.norm(C[:3, 3])), float(np.degrees(rotation_angle(C[:3, :3])))
+        if (cm > self.p.drift_m + self.p.drift_per_m * dist
+                or cdeg > self.p.drift_deg + self.p.drift_deg_per_m * dist):
+            self.rejected["drift"] += 1
+            return
+        agree = [s for s in self._streak if kf.id - s[0] <= 2 and self._agrees(s[2], C)]
+        self._streak = agree + [(kf.id, cand.id, C)]
+        if len(self._streak) < self.p.consistency:
+            self.rejected["consistency"] += 1
+            return
+        self._streak = []
+        self._close(kf, cand, T_wq, assoc, n_inl, cm, cdeg)
+
+    def _agrees(self, C1, C2):
+        D = inv_pose(C1) @ C2
+        return (np.linalg.norm(D[:3, 3]) <= self.p.agree_m
+                and np.degrees(rotation_angle(D[:3, :3])) <= self.p.agree_deg)
+
+    def _candidates(self, kf):
+        kfs = self.t.map.keyframes
+        scores = self.index.score_all(kf.desc)
+        if not scores:
+            return []
+        near = set(kf.covisible) | {kf.id}
+        # the least similar of the well-connected neighbours sets the bar (ORB-SLAM's rule)
+        best_nb = sorted(kf.covisible, key=lambda k: -kf.covisible[k])[:10]
+        s_min = min((scores.get(k, 0.0) for k in best_nb), default=0.0)
+        out = []
+        for k, s in sorted(scores.items(), key=lambda x: -x[1]):
+            if k in near or k > kf.id - self.p.min_kf_gap:
+                continue
+            if kf.timestamp - kfs[k].timestamp < self.p.min_age_s:
+                continue
+            if s < s_min:
+                break
+            out.append(kfs[k])
+            if len(out) >= self.p.n_candidates:
+                break
+        return out
+
+    def _verify(self, kf, cand):
+        """Q's pose in the old map from C's neighbourhood, or None."""
+        t, mp, cam = self.t, self.t.map, self.t.cam
+        group = [cand] + [mp.keyframes[k] for k in sorted(cand.covisible,
+                                                            key=lambda k: -cand.covisible[k])[:5]]
+        pts = mp.points_of(group)
+        if pts.size < self.p.min_matches:
+            return None
+        bf = cv2.BFMatcher(cv2.NORM_HAMMING)
+        pairs = bf.knnMatch(kf.desc, mp.desc[pts], k=2)
+        good = [(a.queryIdx, a.trainIdx) for a, *b in pairs
+                if a.distance < 64 and (not b or a.distance < 0.75 * b[0].distance)]
+        if len(good) < self.p.min_matches:
+            self.rejected["geometry"] += 1
+            return None
+        qi = np.array([g[0] for g in good])
+        ti = pts[np.array([g[1] for g in good])]
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(mp.xyz[ti], kf.xy[qi].astype(np.float64), cam.K,
+                                                 None, iterationsCount=300, reprojectionError=3.0,
+                                                 confidence=0.999, flags=cv2.SOLVEPNP_EPNP)
+        if not ok or inl is None or len(inl) < self.p.min_matches:
+            self.rejected["geometry"] += 1
+            return None
+        R, _ = cv2.Rodrigues(rvec)
+        T_cw = np.eye(4)
+        T_cw[:3, :3], T_cw[:3, 3] = R, tvec.ravel()
+        inl = inl.ravel()
+        T, ok_mask = optimize_pose(inv_pose(T_cw), mp.xyz[ti[inl]], kf.xy[qi[inl]].astype(float),
+                                   kf.ur[qi[inl]].astype(float), t.inv_sigma2[kf.octave[qi[inl]]],
+                                   cam)
+        if ok_mask.sum() < self.p.min_matches:
+            self.rejected["geometry"] += 1
+            return None
+        # more of the group's points, by projection from the verified pose
+        from .features import Features
+        fl = Features(kf.xy, kf.octave, kf.desc)
+        saved = t._tree
+        t._tree = None
+        assoc = t._search_projection(T, fl, kf.ur, pts, mp.desc[pts], t.p.local_radius * 2)
+        t._tree = saved
+        T2, inl2, assoc = t._pose_from_assoc(T, fl, kf.ur, assoc)
+        if inl2.size < self.p.min_inliers or _grid_cells(kf.xy[inl2], cam.width,
+                                                         cam.height) < self.p.min_cells:
+            self.rejected["geometry"] += 1
+            return None
+        return T2, assoc, int(inl2.size)
+
+    # ------------------------------------------------------------------------------------
+    def _close(self, kf, cand, T_wq, assoc, n_inl, cm, cdeg):
+        mp = self.t.map
+        loop = Loop(kf.id, cand.id, rigid(inv_pose(cand.T_wc) @ T_wq), n_inl, cm, cdeg,
+                    time.time())
+        self.loops.append(loop)
+        # fuse: the query's matched features now see the old points; the two places are linked
+        m = np.flatnonzero(assoc >= 0)
+        old = kf.point_ids[m]
+        replaced = old[(old >= 0) & (old != assoc[m])]
+        mp.remove_points(replaced)
+        np.add.at(mp.n_obs, assoc[m], 1)
+        kf.point_ids[m] = assoc[m]
+        mp.update_covisibility(kf, [mp.keyframes[k] for k in {cand.id, *cand.covisible}])
+        snap = self._pose_graph_problem()
+        if self._pool is None:
+            self._apply(snap, _solve_pose_graph(snap))
+        else:
+            self._job = (snap, self._pool.submit(_solve_pose_graph, snap))
+
+    def poll(self, wait: bool = False) -> bool:
+        """Apply a finished pose-graph correction. Returns True when one was applied."""
+        if self._job is None or not (wait or self._job[1].done()):
+            return False
+        snap, fut = self._job
+        self._job = None
+        self._apply(snap, fut.result())
+        return True
+
+    def _pose_graph_problem(self):
+        kfs = self.t.map.keyframes
+        edges = []
+        for k in range(1, len(kfs)):
+            edges.append((k - 1, k, "odom"))
+        for kf in kfs:
+            for o, w in kf.covisible.items():
+                if o < kf.id - 1 and w >= self.p.covis_edges:
+                    edges.append((o, kf.id, "covis"))
+        poses = np.stack([k.T_wc for k in kfs])
+        meas = [rigid(inv_pose(poses[i]) @ poses[j]) for i, j, _ in edges]
+        for lp in self.loops:
+            edges.append((lp.match, lp.query, "loop"))
+            meas.append(lp.T_match_query)
+        return dict(poses=poses, edges=edges, meas=meas, p=self.p)
+
+    def _apply(self, snap, new_poses):
+        if new_poses is None:
+            return
+        mp, kfs = self.t.map, self.t.map.keyframes
+        old = snap["poses"]
+        n = len(old)
+        delta = [rigid(new_poses[k] @ inv_pose(old[k])) for k in range(n)]
+        # keyframes added since the snapshot follow the last one in it
+        delta += [delta[-1]] * (len(kfs) - n)
+        T_last_kf_before = kfs[-1].T_wc.copy()
+        for k, kf in enumerate(kfs):
+            kf.T_wc = rigid(delta[k] @ kf.T_wc)
+        # map points move with their reference (first) keyframe
+        live = mp.live_points
+        ref = np.minimum(mp.first_kf[live], len(kfs) - 1)
+        D = np.stack(delta)[ref]
+        mp.xyz[live] = np.einsum("nij,nj->ni", D[:, :3, :3], mp.xyz[live]) + D[:, :3, 3]
+        if self.t.T_last is not None:
+            self.t.T_last = rigid(kfs[-1].T_wc @ inv_pose(T_last_kf_before) @ self.t.T_last)
+            self.t.last_good = self.t.T_last
+
+    def finish(self):
+        self.poll(wait=True)
+
+
+def _solve_pose_graph(snap):
+    """All keyframes, odometry and covisibility edges from the current estimate, loop edges
+    measured; keyframe 0 fixed; Cauchy-robust loops; Levenberg–Marquardt."""
+    import gtsam
+    p = snap["p"]
+    g = gtsam.NonlinearFactorGraph()
+    v = gtsam.Values()
+    for k, T in enumerate(snap["poses"]):
+        v.insert(k, gtsam.Pose3(T))
+    sig = np.r_[[np.radians(p.odom_sigma_deg)] * 3, [p.odom_sigma_m] * 3]
+    odom = gtsam.noiseModel.Diagonal.Sigmas(sig)
+    covis = gtsam.noiseModel.Diagonal.Sigmas(sig * 2)
+    loop = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(1.0),
+                                          gtsam.noiseModel.Diagonal.Sigmas(sig))
+    for (i, j, kind), Z in zip(snap["edges"], snap["meas"]):
+        g.add(gtsam.BetweenFactorPose3(i, j, gtsam.Pose3(Z),
+                                       odom if kind == "odom" else covis if kind == "covis"
+                                       else loop))
+    g.add(gtsam.PriorFactorPose3(0, gtsam.Pose3(snap["poses"][0]),
+                                 gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)))
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(50)
+    try:
+        res = gtsam.LevenbergMarquardtOptimizer(g, v, params).optimize()
+    except RuntimeError:
+        return None
+    return np.stack([res.atPose3(k).matrix() for k in range(len(snap["poses"]))])

@@ -1,0 +1,180 @@
+"""Place recognition without a vocabulary download: a bag of binary words learnt from the map's
+own keyframe descriptors (hierarchical k-majority clustering, as DBoW2 builds its trees), TF-IDF
+weights, an inverted index, and DBoW2's L1 score. The vocabulary is retrained as the map grows
+(and every keyframe re-indexed: a few milliseconds per keyframe); it is plain arrays, so it is
+saved in the map file.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .features import hamming
+
+@dataclass
+class Vocabulary:
+    """A k-ary tree of binary centres. ``centres[node]`` for every node; ``children[node]`` the
+    node ids of its children (-1 where none); leaves are words (``word_of[node]``, -1 inside)."""
+    k: int
+    levels: int
+    centres: np.ndarray  # (n_nodes, 32) uint8
+    children: np.ndarray  # (n_nodes, k) int32
+    word_of: np.ndarray  # (n_nodes,) int32
+
+    @property
+    def n_words(self) -> int:
+        return int(self.word_of.max()) + 1 if len(self.word_of) else 0
+
+    @staticmethod
+    def train(desc: np.ndarray, k: int = 16, levels: int = 3, iters: int = 5,
+              seed: int = 0) -> "Vocabulary":
+        rng = np.random.default_rng(seed)
+        centres = [np.zeros(32, np.uint8)]
+        children = [[-1] * k]
+        word_of = [-1]
+        stack = [(0, np.arange(len(desc)), 0)]
+        while stack:
+            node, idx, depth = stack.pop()
+            if depth == levels or len(idx) <= k:
+                continue
+            d = desc[idx]
+            # seeds: distinct random descriptors, then k-majority iterations
+            c = d[rng.choice(len(d), k, replace=False)]
+            C = c
+            bits = np.unpackbits(d, axis=1).astype(np.float32)  # (n, 256)
+            for _ in range(iters):
+                a = hamming(d[:, None, :], C[None]).argmin(1)
+                onehot = np.zeros((len(d), len(C)), np.float32)
+                onehot[np.arange(len(d)), a] = 1.0
+                count = onehot.sum(0)
+                sums = onehot.T @ bits  # set bits per cluster
+                newC = np.packbits(sums * 2 > count[:, None], axis=1)
+                C = np.where(count[:, None] > 0, newC, C)  # k-majority; empty clusters stay
+            a = hamming(d[:, None, :], C[None]).argmin(1)
+            for j in range(len(C)):
+                child = len(centres)
+                centres.append(C[j])
+                children.append([-1] * k)
+                word_of.append(-1)
+                children[node][j] = child
+                stack.append((child, idx[a == j], depth + 1))
+        children = np.array(children, np.int32)
+        word_of = np.array(word_of, np.int32)
+        leaves = np.flatnonzero((children < 0).all(1))
+        leaves = leaves[leaves != 0] if len(leaves) > 1 else leaves
+        word_of[leaves] = np.arange(len(leaves))
+        return Vocabulary(k, levels, np.stack(centres), children, word_of)
+
+    def words(self, desc: np.ndarray) -> np.ndarray:
+        """Word id of each descriptor (vectorised descent of the tree)."""
+        node = np.zeros(len(desc), np.int64)
+        for _ in range(self.levels + 1):
+            ch = self.children[node]  # (n, k)
+            inner = (ch >= 0).any(1)
+            if not inner.any():
+                break
+            c = np.where(ch >= 0, ch, 0)
+            d = hamming(desc[:, None, :], self.centres[c])
+            d = np.where(ch >= 0, d, 1 << 20)
+            best = c[np.arange(len(desc)), d.argmin(1)]
+            node = np.where(inner, best, node)
+        return self.word_of[node]
+
+    def to_arrays(self, prefix: str = "voc_") -> dict:
+        return {prefix + "centres": self.centres, prefix + "children": self.children,
+                prefix + "word_of": self.word_of,
+                prefix + "shape": np.array([self.k, self.levels], np.int64)}
+
+    @staticmethod
+    def from_arrays(a: dict, prefix: str = "voc_") -> "Vocabulary":
+        k, levels = (int(x) for x in a[prefix + "shape"])
+        return Vocabulary(k, levels, a[prefix + "centres"], a[prefix + "children"],
+                          a[prefix + "word_of"])
+
+
+class PlaceIndex:
+    """Keyframe bag-of-words vectors (TF-IDF, L1-normalised) and DBoW2's L1 score
+    s(a, b) = Σ min(a_i, b_i) (1 = same words, 0 = none shared). IDF weights are fixed when the
+    vocabulary is trained (as in DBoW2); the vocabulary is retrained, and every keyframe
+    re-indexed, when the keyframe count has grown ``regrow``× since the last training."""
+
+    def __init__(self, min_train: int = 8, regrow: float = 2.0, max_train_desc: int = 20000,
+                 k: int = 16, levels: int = 3):
+        self.min_train, self.regrow, self.max_train_desc = min_train, regrow, max_train_desc
+        self.k, self.levels = k, levels
+        self.voc: Vocabulary | None = None
+        self.idf = np.zeros(0)
+        self.kf_ids: list = []
+        self.kf_desc: list = []
+        self._vec: list = []  # per keyframe: (word ids, weights)
+        self._matrix = None  # CSC, rows = keyframes with a vector
+        self._trained_on = 0
+
+    def __len__(self) -> int:
+        return len(self.kf_ids)
+
+    def add(self, kf_id: int, desc: np.ndarray) -> None:
+        self.kf_ids.append(kf_id)
+        self.kf_desc.append(desc)
+        if self.voc is None:
+            if len(self.kf_ids) >= self.min_train:
+                self.retrain()
+            return
+        if len(self.kf_ids) >= self.regrow * self._trained_on:
+            self.retrain()
+        else:
+            self._vec.append(self.vector(desc))
+            self._matrix = None
+
+    def retrain(self, voc: Vocabulary | None = None) -> None:
+        """Train a vocabulary on (a sample of) the indexed descriptors — or adopt ``voc`` —
+        then recompute IDF and every keyframe's vector."""
+        if voc is None:
+            rng = np.random.default_rng(len(self.kf_ids))
+            alld = np.concatenate(self.kf_desc)
+            if len(alld) > self.max_train_desc:
+                alld = alld[rng.choice(len(alld), self.max_train_desc, replace=False)]
+            voc = Vocabulary.train(alld, self.k, self.levels)
+        self.voc = voc
+        self._trained_on = len(self.kf_ids)
+        words = [np.unique(voc.words(d)) for d in self.kf_desc]
+        df = np.bincount(np.concatenate(words), minlength=voc.n_words) if words else \
+            np.zeros(voc.n_words)
+        self.idf = np.log(max(len(words), 1) / np.maximum(df, 1)) + 1e-3
+        self._vec = [self.vector(d) for d in self.kf_desc]
+        self._matrix = None
+
+    def vector(self, desc: np.ndarray):
+        """(word ids, weights) of a descriptor set: L1-normalised TF-IDF."""
+        if self.voc is None or len(desc) == 0:
+            return np.zeros(0, np.int64), np.zeros(0)
+        w, c = np.unique(self.voc.words(desc), return_counts=True)
+        v = c * self.idf[w]
+        return w, v / max(v.sum(), 1e-12)
+
+    def _csc(self):
+        if self._matrix is None:
+            rows = np.concatenate([np.full(len(w), r) for r, (w, _) in enumerate(self._vec)])
+            cols = np.concatenate([w for w, _ in self._vec])
+            vals = np.concatenate([v for _, v in self._vec])
+            self._matrix = sp.csc_matrix((vals, (rows, cols)),
+                                         shape=(len(self._vec), self.voc.n_words))
+        return self._matrix
+
+    def score_all(self, desc: np.ndarray) -> dict:
+        """{keyframe id: L1 score} for every indexed keyframe sharing a word with ``desc``."""
+        if self.voc is None or not self._vec:
+            return {}
+        w, v = self.vector(desc)
+        sub = self._csc()[:, w]
+        vals = np.minimum(sub.data, np.repeat(v, np.diff(sub.indptr)))
+        s = np.bincount(sub.indices, weights=vals, minlength=sub.shape[0])
+        return {self.kf_ids[r]: float(s[r]) for r in np.flatnonzero(s > 0)}
+
+    def score(self, desc_a: np.ndarray, desc_b: np.ndarray) -> float:
+        wa, va = self.vector(desc_a)
+        wb, vb = self.vector(desc_b)
+        _, ia, ib = np.intersect1d(wa, wb, assume_unique=True, return_indices=True)
+        return float(np.minimum(va[ia], vb[ib]).sum())
