@@ -139,8 +139,10 @@ class LoopCloser:
     def _verify(self, kf, cand):
         """Q's pose in the old map from C's neighbourhood, or None."""
         t, mp, cam = self.t, self.t.map, self.t.cam
-        group = [cand] + [mp.keyframes[k] for k in sorted(cand.covisible,
-                                                            key=lambda k: -cand.covisible[k])[:5]]
+        # the old place only: neighbours of C that are not recent (not Q's own map)
+        old = [k for k in sorted(cand.covisible, key=lambda k: -cand.covisible[k])
+               if k <= kf.id - self.p.min_kf_gap and k not in kf.covisible][:5]
+        group = [cand] + [mp.keyframes[k] for k in old]
         pts = mp.points_of(group)
         if pts.size < self.p.min_matches:
             return None
@@ -255,7 +257,7 @@ class LoopCloser:
 
 def _solve_pose_graph(snap):
     """All keyframes, odometry and covisibility edges from the current estimate, loop edges
-    measured; keyframe 0 fixed; Cauchy-robust loops; Levenberg–Marquardt."""
+    measured; keyframe 0 fixed; Levenberg–Marquardt."""
     import gtsam
     p = snap["p"]
     g = gtsam.NonlinearFactorGraph()
@@ -265,8 +267,8 @@ def _solve_pose_graph(snap):
     sig = np.r_[[np.radians(p.odom_sigma_deg)] * 3, [p.odom_sigma_m] * 3]
     odom = gtsam.noiseModel.Diagonal.Sigmas(sig)
     covis = gtsam.noiseModel.Diagonal.Sigmas(sig * 2)
-    loop = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(1.0),
-                                          gtsam.noiseModel.Diagonal.Sigmas(sig))
+    loop = gtsam.noiseModel.Diagonal.Sigmas(sig)  # verified: no robust kernel (it would
+    # down-weight exactly the large corrections a loop exists to make)
     for (i, j, kind), Z in zip(snap["edges"], snap["meas"]):
         g.add(gtsam.BetweenFactorPose3(i, j, gtsam.Pose3(Z),
                                        odom if kind == "odom" else covis if kind == "covis"

@@ -109,6 +109,7 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
                               T_match_query=lp.T_match_query.tolist()))
     summary = dict(frames=n, keyframes=len(kfs), map_points=int(tracker.map.alive.sum()),
                    loops=len(loops),
+                   loop_rejections=dict(tracker.loop.rejected) if tracker.loop else None,
                    lost_frames=int(lost.sum()), resets=tracker.resets, wall_s=wall,
                    ms_per_frame=1000 * wall / max(n, 1),
                    peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)

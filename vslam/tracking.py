@@ -38,6 +38,7 @@ class TrackerParams:
     max_new_points: int = 800
     keyframe_max_gap_s: float = 1.0
     loop_closing: bool = True
+    loop: object = None  # LoopParams (None = defaults)
     async_mapping: bool = False  # local BA in a background thread (on 2 cores: no faster, and not deterministic)
 
 
@@ -58,7 +59,7 @@ class Tracker:
         self.loop = None
         if self.p.loop_closing:
             from .loop import LoopCloser
-            self.loop = LoopCloser(self)
+            self.loop = LoopCloser(self, self.p.loop)
         self.inv_sigma2 = 1.0 / self.extract.sigma2
         self.map = Map()
         self.state = None

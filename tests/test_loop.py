@@ -1,0 +1,86 @@
+"""Place recognition and loop closing: a revisit is found and corrects drift; a hall of
+identical bays driven one way gets no loop (and would, without the guards)."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vslam.geometry import inv_pose, rotation_angle
+from vslam.io import open_sequence
+
+DATA = Path(__file__).parent / "data"
+
+
+def test_place_index_prefers_the_same_place():
+    """Descriptors of a keyframe seen again (with some features lost and noise) score highest
+    among 30 random keyframes; the vocabulary round-trips through plain arrays."""
+    from vslam.place import PlaceIndex, Vocabulary
+    rng = np.random.default_rng(0)
+    kfs = [rng.integers(0, 256, (400, 32), dtype=np.uint8) for _ in range(30)]
+    idx = PlaceIndex(min_train=8)
+    for i, d in enumerate(kfs):
+        idx.add(i, d)
+    again = kfs[17][rng.permutation(400)[:250]].copy()
+    flip = rng.integers(0, 32, (250, 2))  # a few bits changed per descriptor
+    again[np.arange(250), flip[:, 0]] ^= np.uint8(1 << 3)
+    s = idx.score_all(again)
+    assert max(s, key=s.get) == 17 and s[17] > 2 * sorted(s.values())[-2]
+    voc = Vocabulary.from_arrays(idx.voc.to_arrays())
+    assert (voc.words(again) == idx.voc.words(again)).all()
+
+
+def _gt_error(seq, loop):
+    G = seq.ground_truth().poses
+    T_gt = inv_pose(G[loop["match_frame"]]) @ G[loop["query_frame"]]
+    E = inv_pose(T_gt) @ np.array(loop["T_match_query"])
+    return np.linalg.norm(E[:3, 3]), np.degrees(rotation_angle(E[:3, :3]))
+
+
+@pytest.fixture(scope="module")
+def two_laps(tmp_path_factory):
+    from vslam.synth import SynthOptions, render_sequence
+    out = tmp_path_factory.mktemp("laps") / "seq"
+    render_sequence(out, SynthOptions(width=320, height=240, laps=2, fps=10, speed=1.0, seed=3),
+                    progress=False)
+    return out
+
+
+def test_loop_closed_on_the_second_lap(two_laps, tmp_path):
+    """Two laps of the living room (the second 0.5 m to the side, other light, moved chairs):
+    loops are found on lap 2 against lap 1, each measured relative pose agrees with ground truth,
+    and the trajectory's ATE after closing is well below the no-loop drift (0.135 m measured on
+    this sequence without loop closing; 0.065 m with)."""
+    from vslam.slam import run_map
+    seq = open_sequence(two_laps)
+    s = run_map(seq, tmp_path / "m", progress=False)
+    loops = json.loads((tmp_path / "m" / "stats.json").read_text())["loops"]
+    laps = seq.laps
+    assert len(loops) >= 1
+    for lp in loops:
+        assert laps[lp["query_frame"]] == 1 and laps[lp["match_frame"]] == 0
+        dm, ddeg = _gt_error(seq, lp)
+        assert dm < 0.2 and ddeg < 3.0
+    assert s["metrics"]["ate_se3"]["rmse"] < 0.10
+
+
+def test_no_loop_in_a_hall_of_identical_bays(tmp_path):
+    """Four identical bays driven one way: every loop would be false. With the defaults none is
+    accepted; with consistency and the drift test switched off the same run does close a
+    (false, one bay off) loop — so the world really tempts, and the guards are what stop it."""
+    from vslam.loop import LoopParams
+    from vslam.slam import run_map
+    from vslam.synth import SynthOptions, render_sequence
+    from vslam.tracking import TrackerParams
+    seq_dir = tmp_path / "bays"
+    render_sequence(seq_dir, SynthOptions(world=str(DATA / "identical_bays.yaml"), width=320,
+                                          height=240, laps=1, fps=10, speed=1.0, max_frames=100,
+                                          seed=3), progress=False)
+    seq = open_sequence(seq_dir)
+    eager = dict(min_age_s=2.0, min_kf_gap=5)  # give the detector every chance
+    s = run_map(seq, tmp_path / "a", TrackerParams(loop=LoopParams(**eager)), progress=False)
+    assert s["loops"] == 0
+    unguarded = LoopParams(**eager, consistency=1, drift_m=100.0, drift_per_m=1.0)
+    s = run_map(seq, tmp_path / "b", TrackerParams(loop=unguarded), progress=False)
+    loops = json.loads((tmp_path / "b" / "stats.json").read_text())["loops"]
+    assert len(loops) >= 1 and max(_gt_error(seq, lp)[0] for lp in loops) > 1.0
