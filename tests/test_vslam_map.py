@@ -137,7 +137,7 @@ def test_maps_a_rendered_stretch(stretch, tmp_path):
     length = seq.ground_truth().path_length()
     assert 3.0 < length < 6.0
     assert m["ate_se3"]["rmse"] < 0.015 * length
-    for name in ("trajectory.tum", "trajectory.kitti", "keyframes.tum", "map.npz", "points.ply",
+    for name in ("trajectory.tum", "trajectory.kitti", "keyframes.tum", "saved.map", "points.ply",
                  "stats.json", "metrics.json", "trajectory.png"):
         assert (tmp_path / "map" / name).stat().st_size > 0
 

@@ -5,7 +5,6 @@ optimum is known), GTSAM error, iterations and wall time, in the same run."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 

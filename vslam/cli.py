@@ -87,7 +87,7 @@ def cmd_map(args) -> int:
     if m:
         print(f"ATE (SE3) {m['ate_se3']['rmse']:.4f} m; KITTI t_err {m['kitti']['t_err_percent']:.3f} %"
               f", r_err {m['kitti']['r_err_deg_per_m']:.5f} deg/m over {m['kitti']['lengths']} m")
-    print(f"wrote {args.out}/ (trajectory.tum, trajectory.kitti, keyframes.tum, map.npz, "
+    print(f"wrote {args.out}/ (trajectory.tum, trajectory.kitti, keyframes.tum, saved.map, "
           f"points.ply, stats.json, metrics.json)")
     return 0
 

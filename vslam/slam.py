@@ -1,7 +1,6 @@
 """``vslam map``: run stereo tracking + local mapping over a sequence and write the results."""
 from __future__ import annotations
 
-import json
 import resource
 import time
 from pathlib import Path
@@ -12,38 +11,8 @@ from .errors import SequenceError
 from .fileio import atomic_dir, atomic_path, write_json, write_text
 from .geometry import inv_pose
 from .io.trajectory import Trajectory, format_kitti, format_tum
+from .io.mapfile import save_map
 from .tracking import Tracker, TrackerParams
-
-MAP_FORMAT = "gen-slam-map"
-MAP_VERSION = 0  # provisional: the saved-map issue finalises the format
-
-
-def save_map_npz(path: Path, tracker: Tracker, camera) -> None:
-    mp = tracker.map
-    live = mp.live_points
-    kfs = mp.keyframes
-    header = dict(magic=MAP_FORMAT, version=MAP_VERSION, camera=camera.to_dict(),
-                  keyframes=len(kfs), points=int(live.size), created=time.time())
-    kf_np = [len(k.xy) for k in kfs]
-    arrays = dict(
-        header=np.frombuffer(json.dumps(header).encode(), np.uint8),
-        kf_pose=np.stack([k.T_wc for k in kfs]) if kfs else np.zeros((0, 4, 4)),
-        kf_frame=np.array([k.frame for k in kfs], np.int64),
-        kf_timestamp=np.array([k.timestamp for k in kfs]),
-        kf_offsets=np.concatenate([[0], np.cumsum(kf_np)]).astype(np.int64),
-        kp_xy=np.concatenate([k.xy for k in kfs]) if kfs else np.zeros((0, 2), np.float32),
-        kp_octave=np.concatenate([k.octave for k in kfs]) if kfs else np.zeros(0, np.int32),
-        kp_desc=np.concatenate([k.desc for k in kfs]) if kfs else np.zeros((0, 32), np.uint8),
-        kp_ur=np.concatenate([k.ur for k in kfs]) if kfs else np.zeros(0, np.float32),
-        kp_depth=np.concatenate([k.depth for k in kfs]) if kfs else np.zeros(0, np.float32),
-        kp_point=np.concatenate([k.point_ids for k in kfs]) if kfs else np.zeros(0, np.int64),
-        point_id=live.astype(np.int64), point_xyz=mp.xyz[live], point_desc=mp.desc[live],
-        point_obs=mp.n_obs[live],
-    )
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-
 
 def write_ply(path: Path, xyz: np.ndarray) -> None:
     import open3d as o3d
@@ -119,7 +88,13 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
         kft = Trajectory(np.array([k.timestamp for k in kfs]),
                          np.stack([k.T_wc for k in kfs])) if kfs else Trajectory([], [])
         write_text(tmp / "keyframes.tum", format_tum(kft))
-        save_map_npz(tmp / "map.npz", tracker, seq.camera)
+        gt_all = seq.ground_truth()
+        origin = None
+        if gt_all is not None and kfs:
+            origin = (seq.T_world_gt @ gt_all.poses[kfs[0].frame]).tolist()
+        save_map(tmp / "saved.map", tracker, seq.camera, dict(
+            source=dict(sequence=str(seq.path), kind=getattr(seq, "kind", None), frames=n),
+            T_world_map=origin))
         write_ply(tmp / "points.ply", tracker.map.xyz[tracker.map.live_points])
         for r, l in zip(rows, lost):
             r["lost"] = bool(l)

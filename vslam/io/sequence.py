@@ -148,6 +148,9 @@ class Sequence:
         self.timestamps = np.asarray(timestamps, dtype=np.float64)
         self._gt = gt_poses
         self.laps = laps
+        # the ground truth's frame in a world shared by sequences of the same place (the
+        # renderer's world); identity where a dataset has no such world
+        self.T_world_gt = np.eye(4)
         check_timestamps(self.timestamps, self.path)
 
     def __len__(self) -> int:
@@ -583,6 +586,11 @@ class NativeSequence(ImagePairSequence):
                                     f"{len(left)} images")
         super().__init__(path, camera, ts, left, right, depth, depth_scale=1000.0,
                          gt_poses=gt, laps=laps, color=None)
+        if meta.get("T_world_gt") is not None:
+            T = np.asarray(meta["T_world_gt"], float)
+            if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+                raise SequenceError(f"{meta_file}: T_world_gt is not a 4x4 matrix")
+            self.T_world_gt = T
 
 
 # ---------------------------------------------------------------------------------------------
