@@ -78,7 +78,8 @@ def cmd_map(args) -> int:
     if args.features < 100:
         raise VslamError("--features must be at least 100")
     seq = open_sequence(args.seq, settings=args.settings)
-    s = run_map(seq, args.out, TrackerParams(n_features=args.features),
+    s = run_map(seq, args.out, TrackerParams(n_features=args.features,
+                                             loop_closing=not args.no_loops),
                 max_frames=args.max_frames, force=args.force, progress=not args.quiet)
     print(f"{s['frames']} frames, {s['keyframes']} keyframes, {s['map_points']} map points, "
           f"{s['lost_frames']} lost; {s['ms_per_frame']:.0f} ms/frame, "
@@ -126,6 +127,62 @@ def cmd_posegraph(args) -> int:
           f"{r['gtsam_initial_error']:.6g} -> {r['gtsam_error']:.6g} in {r['iterations']} "
           f"iterations, {r['wall_s']:.2f} s")
     print(f"wrote {args.out}/ (optimized.g2o, report.json, posegraph.png)")
+    return 0
+
+
+def cmd_relocalize(args) -> int:
+    from .io.sequence import open_sequence
+    from .relocalize import RelocParams, run_relocalize
+    seq = open_sequence(args.seq, settings=args.settings)
+    s = run_relocalize(args.map, seq, args.out, mono=args.mono,
+                       allow_other_camera=args.allow_other_camera, reverse=args.reverse,
+                       max_frames=args.max_frames, start=args.start, force=args.force,
+                       progress=not args.quiet, params=RelocParams(n_features=args.features))
+    print(f"{s['frames']} frames: {s['localized']} localized ({100 * s['localized_fraction']:.1f} %:"
+          f" {s['tracking']} tracking, {s['relocalized']} relocalized), {s['lost']} lost; "
+          f"median {s['median_ms']:.1f} ms/frame")
+    e = s.get("errors")
+    if e:
+        print(f"error vs ground truth in the map frame: median {e['median_m']:.3f} m, "
+              f"p95 {e['p95_m']:.3f} m, {100 * e['over_0_5m_fraction_of_all']:.2f} % of frames "
+              f"> 0.5 m")
+    print(f"wrote {args.out}/ (trajectory.tum, trajectory.kitti, status.csv, status.json, "
+          f"metrics.json{', trajectory.png' if e else ''})")
+    return 0
+
+
+def cmd_map_info(args) -> int:
+    from .io.mapfile import load_map
+    md = load_map(args.map)
+    h = md.header
+    if args.json:
+        out = {k: v for k, v in h.items() if k != "arrays"}
+        out["arrays"] = {a["name"]: dict(dtype=a["dtype"], shape=a["shape"]) for a in h["arrays"]}
+        print(json.dumps(out, indent=2))
+        return 0
+    c = h["camera"]
+    print(f"map {h['map_id']} ({h['format']} v{md.version}), created {h.get('created_iso')}")
+    print(f"camera {c['width']}x{c['height']} fx={c['fx']:.3f} fy={c['fy']:.3f} "
+          f"cx={c['cx']:.3f} cy={c['cy']:.3f} baseline={c.get('baseline')}")
+    print(f"{h['keyframes']} keyframes, {h['points']} map points, {h['observations']} "
+          f"observations, {h['loops']} loops; place index: "
+          f"{'yes' if 'voc_centres' in md.arrays else 'no'}")
+    src = h.get("source") or {}
+    if src:
+        print(f"source: {src.get('sequence')} ({src.get('frames')} frames)")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from .io.mapfile import load_map
+    from .slam import write_ply
+    md = load_map(args.map)
+    a = md.arrays
+    xyz = a["pt_xyz"][a["pt_alive"]]
+    if not args.ply:
+        raise VslamError("nothing to export: give --ply FILE")
+    write_ply(Path(args.ply), xyz)
+    print(f"wrote {len(xyz)} points to {args.ply}")
     return 0
 
 
@@ -213,6 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
     mp.add_argument("--settings", default=None, help="ORB-SLAM2 settings YAML (camera)")
     mp.add_argument("--features", type=int, default=2000)
     mp.add_argument("--max-frames", type=int, default=None)
+    mp.add_argument("--no-loops", action="store_true", help="no loop closing (odometry only)")
     mp.add_argument("--force", action="store_true")
     mp.add_argument("--quiet", action="store_true")
     mp.set_defaults(func=cmd_map)
@@ -251,6 +309,40 @@ def build_parser() -> argparse.ArgumentParser:
     pg.add_argument("--max-iterations", type=int, default=100)
     pg.add_argument("--force", action="store_true")
     pg.set_defaults(func=cmd_posegraph)
+
+    rl = sub.add_parser("relocalize", help="localize a sequence in a saved map (stereo or --mono)",
+                        description="Localization only in a saved map (opened read-only): "
+                        "tracking against the map's points, relocalization by place "
+                        "recognition + PnP when tracking fails. Writes trajectories in the map "
+                        "frame (lost frames left out), per-frame status and, with ground truth, "
+                        "errors and a plot.")
+    rl.add_argument("seq")
+    rl.add_argument("--map", required=True, help="saved.map from vslam map")
+    rl.add_argument("--out", required=True)
+    rl.add_argument("--mono", action="store_true", help="use the left image only")
+    rl.add_argument("--allow-other-camera", action="store_true",
+                    help="accept a camera whose intrinsics differ from the map's")
+    rl.add_argument("--reverse", action="store_true", help="process the frames last to first")
+    rl.add_argument("--start", type=int, default=0, help="first frame")
+    rl.add_argument("--max-frames", type=int, default=None)
+    rl.add_argument("--features", type=int, default=2000)
+    rl.add_argument("--settings", default=None, help="ORB-SLAM2 settings YAML (camera)")
+    rl.add_argument("--force", action="store_true")
+    rl.add_argument("--quiet", action="store_true")
+    rl.set_defaults(func=cmd_relocalize)
+
+    mi = sub.add_parser("map-info", help="print a saved map's header and counts",
+                        description="Validate a saved map file (checksum included) and print "
+                        "its id, camera and counts.")
+    mi.add_argument("map")
+    mi.add_argument("--json", action="store_true")
+    mi.set_defaults(func=cmd_map_info)
+
+    ex = sub.add_parser("export", help="export a saved map's points",
+                        description="Write the live map points of a saved map as a PLY file.")
+    ex.add_argument("map")
+    ex.add_argument("--ply", required=True, help="output PLY file")
+    ex.set_defaults(func=cmd_export)
 
     i = sub.add_parser("info", help="describe a sequence folder (any supported kind)")
     i.add_argument("seq")

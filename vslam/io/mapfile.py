@@ -46,6 +46,7 @@ class MapData:
     """What a map file holds, as plain arrays (see ``pack_map`` / ``unpack_map``)."""
     header: dict
     arrays: dict = field(default_factory=dict)
+    version: int = VERSION
 
     @property
     def map_id(self) -> str:
