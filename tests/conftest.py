@@ -26,3 +26,26 @@ def tiny_render(tmp_path_factory):
                         kitti=True)
     render_sequence(out, opts, progress=False)
     return out
+
+
+@pytest.fixture(scope="session")
+def two_laps(tmp_path_factory):
+    """Two laps of the living room at 320×240, 10 fps, 1 m/s (the second lap 0.5 m to the
+    side, other light, moved chairs): loop closing and relocalization tests."""
+    from vslam.synth import SynthOptions, render_sequence
+    out = tmp_path_factory.mktemp("laps") / "seq"
+    render_sequence(out, SynthOptions(width=320, height=240, laps=2, fps=10, speed=1.0, seed=3),
+                    progress=False)
+    return out
+
+
+@pytest.fixture(scope="session")
+def lap1_map(two_laps, tmp_path_factory):
+    """``vslam map`` of lap 1 of ``two_laps``: (saved map path, number of lap-1 frames)."""
+    from vslam.io import open_sequence
+    from vslam.slam import run_map
+    seq = open_sequence(two_laps)
+    n1 = int((seq.laps == 0).sum())
+    out = tmp_path_factory.mktemp("lap1") / "map"
+    run_map(seq, out, max_frames=n1, progress=False)
+    return out / "saved.map", n1

@@ -37,15 +37,6 @@ def _gt_error(seq, loop):
     return np.linalg.norm(E[:3, 3]), np.degrees(rotation_angle(E[:3, :3]))
 
 
-@pytest.fixture(scope="module")
-def two_laps(tmp_path_factory):
-    from vslam.synth import SynthOptions, render_sequence
-    out = tmp_path_factory.mktemp("laps") / "seq"
-    render_sequence(out, SynthOptions(width=320, height=240, laps=2, fps=10, speed=1.0, seed=3),
-                    progress=False)
-    return out
-
-
 def test_loop_closed_on_the_second_lap(two_laps, tmp_path):
     """Two laps of the living room (the second 0.5 m to the side, other light, moved chairs):
     loops are found on lap 2 against lap 1, each measured relative pose agrees with ground truth,

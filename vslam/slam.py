@@ -88,10 +88,7 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
         kft = Trajectory(np.array([k.timestamp for k in kfs]),
                          np.stack([k.T_wc for k in kfs])) if kfs else Trajectory([], [])
         write_text(tmp / "keyframes.tum", format_tum(kft))
-        gt_all = seq.ground_truth()
-        origin = None
-        if gt_all is not None and kfs:
-            origin = (seq.T_world_gt @ gt_all.poses[kfs[0].frame]).tolist()
+        origin = _map_in_world(seq, kfs)
         save_map(tmp / "saved.map", tracker, seq.camera, dict(
             source=dict(sequence=str(seq.path), kind=getattr(seq, "kind", None), frames=n),
             T_world_map=origin))
@@ -107,6 +104,25 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
             summary["metrics"] = metrics
         write_json(tmp / "metrics.json", dict(summary=summary, metrics=metrics))
     return summary
+
+
+def _map_in_world(seq, kfs):
+    """The map frame in the sequence's world frame, when ground truth exists: the SE3 that best
+    aligns the keyframes to their ground truth (so later runs are compared with the map as
+    built, its drift spread rather than piled up at the end). None without ground truth."""
+    from .metrics import umeyama
+    gt = seq.ground_truth()
+    if gt is None or len(kfs) < 3:
+        return None
+    G = gt.poses[[k.frame for k in kfs]]
+    P = np.stack([k.T_wc[:3, 3] for k in kfs])
+    try:
+        R, t, _ = umeyama(P, G[:, :3, 3])
+    except Exception:  # noqa: BLE001 - degenerate (all keyframes in one spot)
+        return None
+    A = np.eye(4)
+    A[:3, :3], A[:3, 3] = R, t
+    return (seq.T_world_gt @ A).tolist()
 
 
 def evaluate_against(est: Trajectory, gt: Trajectory, outdir: Path) -> dict:

@@ -1,0 +1,66 @@
+"""`vslam relocalize`: lap 2 in a map of lap 1 (stereo and one camera), the map file untouched,
+a wrong camera refused, another world lost everywhere."""
+import hashlib
+import json
+
+import numpy as np
+import pytest
+
+from vslam.errors import CalibrationError
+from vslam.io import open_sequence
+from vslam.relocalize import run_relocalize
+
+
+def _digest(p):
+    return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+@pytest.mark.parametrize("mono", [False, True])
+def test_second_lap_localizes_in_the_first_laps_map(two_laps, lap1_map, tmp_path, mono):
+    """Lap 2 runs 0.5 m to the side under other light with moved chairs. Stereo: ≥ 95 % of
+    frames localized; one camera: ≥ 90 %. Errors are against ground truth in the map frame, so
+    they cannot beat the map's own error: this small fast sequence (320×240, 10 cm per frame)
+    maps lap 1 with ATE ≈ 9 cm, and relocalization measures a median ≈ 1.3× that, stereo and
+    mono alike; the test allows 1.6× (stereo) and 2× (mono). The accuracy targets proper are
+    measured at 640×480 by tools/bench_reloc.py. The map file is byte-identical afterwards."""
+    map_path, n1 = lap1_map
+    before = _digest(map_path)
+    seq = open_sequence(two_laps)
+    s = run_relocalize(map_path, seq, tmp_path / "r", mono=mono, start=n1, progress=False)
+    assert _digest(map_path) == before
+    assert s["frames"] == len(seq) - n1
+    assert s["localized_fraction"] >= (0.90 if mono else 0.95)
+    m = json.loads((map_path.parent / "metrics.json").read_text())["metrics"]
+    assert s["errors"]["median_m"] <= (2.0 if mono else 1.6) * m["ate_se3"]["rmse"]
+    rows = json.loads((tmp_path / "r" / "status.json").read_text())["frames"]
+    tum = (tmp_path / "r" / "trajectory.tum").read_text().split("\n")
+    assert len([x for x in tum if x and not x.startswith("#")]) == s["localized"]
+    assert {r["state"] for r in rows} <= {"tracking", "relocalized", "lost"}
+
+
+def test_other_camera_refused(two_laps, lap1_map, tmp_path):
+    import shutil
+
+    import yaml
+    seq_dir = tmp_path / "seq"
+    shutil.copytree(two_laps, seq_dir)
+    meta = yaml.safe_load((seq_dir / "sequence.yaml").read_text())
+    meta["camera"]["fx"] *= 1.1
+    (seq_dir / "sequence.yaml").write_text(yaml.safe_dump(meta))
+    with pytest.raises(CalibrationError, match="camera differs from the map"):
+        run_relocalize(lap1_map[0], open_sequence(seq_dir), tmp_path / "r", progress=False)
+    assert not (tmp_path / "r").exists()
+    s = run_relocalize(lap1_map[0], open_sequence(seq_dir), tmp_path / "r2", max_frames=5,
+                       allow_other_camera=True, progress=False)
+    assert s["frames"] == 5
+
+
+def test_another_world_is_lost_not_wrong(lap1_map, tmp_path):
+    """The office is not the living room: every frame lost (no invented poses)."""
+    from vslam.synth import SynthOptions, render_sequence
+    seq_dir = tmp_path / "office"
+    render_sequence(seq_dir, SynthOptions(world="office", width=320, height=240, laps=1, fps=10,
+                                          speed=1.0, max_frames=60, seed=3), progress=False)
+    s = run_relocalize(lap1_map[0], open_sequence(seq_dir), tmp_path / "r", progress=False)
+    assert s["localized"] == 0 and s["lost"] == 60
+    assert np.isclose(s["localized_fraction"], 0.0)
