@@ -89,9 +89,10 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
                          np.stack([k.T_wc for k in kfs])) if kfs else Trajectory([], [])
         write_text(tmp / "keyframes.tum", format_tum(kft))
         origin = _map_in_world(seq, kfs)
-        save_map(tmp / "saved.map", tracker, seq.camera, dict(
+        header = save_map(tmp / "saved.map", tracker, seq.camera, dict(
             source=dict(sequence=str(seq.path), kind=getattr(seq, "kind", None), frames=n),
             T_world_map=origin))
+        summary["map_id"] = header["map_id"]
         write_ply(tmp / "points.ply", tracker.map.xyz[tracker.map.live_points])
         for r, l in zip(rows, lost):
             r["lost"] = bool(l)
