@@ -25,10 +25,19 @@ $(STAMP): pyproject.toml
 test: setup
 	$(PY) -m pytest -q
 
+# The whole geometric pipeline on freshly rendered data: a mapper run (two laps, loop closing)
+# saved as a map; another day's run (other seed: other offsets, light, moved furniture)
+# relocalized in it with stereo and with one camera; the topological map; dense depth.
 demo: setup
 	$(VENV)/bin/vslam synth --world living_room --laps 2 --fps 10 --kitti --force --out $(DEMO)/living_room
 	$(VENV)/bin/vslam info $(DEMO)/living_room
-	$(VENV)/bin/vslam eval $(DEMO)/living_room/poses.txt $(DEMO)/living_room/poses.txt --out $(DEMO)/eval_gt_vs_gt
+	$(VENV)/bin/vslam map $(DEMO)/living_room --out $(DEMO)/map --force
+	$(VENV)/bin/vslam map-info $(DEMO)/map/saved.map
+	$(VENV)/bin/vslam synth --world living_room --laps 1 --fps 10 --seed 5 --world-seed 0 --force --out $(DEMO)/living_room_day2
+	$(VENV)/bin/vslam relocalize $(DEMO)/living_room_day2 --map $(DEMO)/map/saved.map --out $(DEMO)/reloc_stereo --force
+	$(VENV)/bin/vslam relocalize $(DEMO)/living_room_day2 --map $(DEMO)/map/saved.map --mono --out $(DEMO)/reloc_mono --force
+	$(VENV)/bin/topomap build --map $(DEMO)/map/saved.map --runs $(DEMO)/reloc_stereo $(DEMO)/reloc_mono --out $(DEMO)/topomap --force
+	$(VENV)/bin/topomap show $(DEMO)/topomap
 	$(VENV)/bin/vslam depth $(DEMO)/living_room --out $(DEMO)/depth --every 50 --force
 	$(PY) tools/make_strip.py --sequence $(DEMO)/living_room --out $(DEMO)/strip.png
 	@echo "demo done: see $(DEMO)/"
@@ -37,6 +46,8 @@ bench: setup
 	$(PY) tools/bench_synth.py --out bench_out
 	$(PY) tools/bench_stereo.py --out bench_out
 	$(PY) tools/bench_holefill.py --out bench_out
+	$(PY) tools/bench_posegraph.py --out bench_out
+	$(PY) tools/bench_mapfile.py --out bench_out
 
 clean:
 	rm -rf $(DEMO) bench_out .pytest_cache

@@ -4,7 +4,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from vslam.geometry import inv_pose, rotation_angle
 from vslam.io import open_sequence

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from topomap.build import TopomapError, build_nodes, label
-from vslam.geometry import inv_pose
 from vslam.io import open_sequence
 
 

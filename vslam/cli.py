@@ -12,7 +12,8 @@ from .errors import VslamError
 # ---------------------------------------------------------------------------------------------
 def cmd_synth(args) -> int:
     from .synth import SynthOptions, render_sequence
-    opts = SynthOptions(world=args.world, laps=args.laps, seed=args.seed, fps=args.fps,
+    opts = SynthOptions(world=args.world, laps=args.laps, seed=args.seed,
+                        world_seed=args.world_seed, fps=args.fps,
                         speed=args.speed, lap_offset=args.lap_offset, width=args.width,
                         height=args.height, baseline=args.baseline, max_frames=args.max_frames,
                         lighting_change=not args.no_lighting_change,
@@ -220,7 +221,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--world", default="living_room",
                    help=f"world name ({', '.join(available_worlds())}) or a world YAML file")
     s.add_argument("--laps", type=int, default=3)
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=int, default=0, help="route noise, light, moved objects, "
+                   "sensor noise (and textures unless --world-seed)")
+    s.add_argument("--world-seed", type=int, default=None,
+                   help="texture seed: the same value renders the same-looking world (another "
+                   "day in the same place with a different --seed)")
     s.add_argument("--fps", type=float, default=15.0)
     s.add_argument("--speed", type=float, default=0.6, help="speed on straights, m/s")
     s.add_argument("--lap-offset", type=float, default=0.5,

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from .errors import CalibrationError, SequenceError, VslamError
-from .features import Features, stereo_match
+from .features import stereo_match
 from .geometry import inv_pose, rigid
 from .optimize import optimize_pose
 

@@ -85,8 +85,9 @@ def write_map_file(path, header: dict, arrays: dict) -> None:
 def read_map_file(path) -> MapData:
     path = Path(path)
     try:
-        with open(path, "rb") as f:
-            data = f.read()
+        with open(path, "rb") as f:  # one buffer; the arrays are views into it (no copies)
+            data = bytearray(os.fstat(f.fileno()).st_size)
+            f.readinto(data)
     except OSError as e:
         raise MapFileError(f"{path}: cannot read ({e.strerror})") from None
     try:
@@ -99,11 +100,12 @@ def read_map_file(path) -> MapData:
 
 
 def _parse(path, data: bytes) -> MapData:
-    if data[:2] == b"PK":
+    data = memoryview(data)
+    if bytes(data[:2]) == b"PK":
         raise MapFileError(f"{path}: map format version 0 (provisional .npz from an early "
                            f"vslam map); this build reads version {VERSION} — map the "
                            f"sequence again")
-    if len(data) < 20 or data[:8] != MAGIC:
+    if len(data) < 20 or bytes(data[:8]) != MAGIC:
         raise MapFileError(f"{path}: not a GEN-SLAM map file (bad magic)")
     version, hlen = struct.unpack("<IQ", data[8:20])
     if version != VERSION:
@@ -111,9 +113,9 @@ def _parse(path, data: bytes) -> MapData:
                            f"{VERSION}")
     if hlen > _MAX_HEADER or 20 + hlen + 32 > len(data):
         raise MapFileError(f"{path}: truncated or corrupt header")
-    hjson = data[20:20 + hlen]
-    digest = data[20 + hlen:20 + hlen + 32]
-    payload = memoryview(data)[20 + hlen + 32:]
+    hjson = bytes(data[20:20 + hlen])
+    digest = bytes(data[20 + hlen:20 + hlen + 32])
+    payload = data[20 + hlen + 32:]
     h = hashlib.sha256(hjson)
     h.update(payload)
     if h.digest() != digest:
@@ -135,7 +137,7 @@ def _parse(path, data: bytes) -> MapData:
         dtype = np.dtype(dt).newbyteorder("<")
         if int(np.prod(shape, dtype=np.int64)) * dtype.itemsize != nb:
             raise MapFileError(f"{path}: array {name}: shape and size disagree")
-        arrays[name] = np.frombuffer(payload[off:off + nb], dtype).reshape(shape).copy()
+        arrays[name] = np.frombuffer(payload[off:off + nb], dtype).reshape(shape)
     return MapData(header, arrays)
 
 

@@ -22,6 +22,7 @@ class SynthOptions:
     world: str = "living_room"
     laps: int = 3
     seed: int = 0
+    world_seed: int | None = None  # textures; None = ``seed``. Same value = same-looking world
     fps: float = 15.0
     speed: float = 0.6  # m/s on straight stretches
     lap_offset: float = 0.5  # sideways offset amplitude between laps (m)
@@ -53,7 +54,8 @@ def render_frames(opts: SynthOptions, progress=None):
     times, poses, laps, _ = drive(world, opts.laps, opts.fps, opts.speed, opts.lap_offset,
                                   opts.seed)
     n = len(times) if opts.max_frames is None else min(len(times), opts.max_frames)
-    renderer = Renderer(world, cam, tex_size=opts.tex_size, seed=opts.seed, nthreads=opts.nthreads)
+    renderer = Renderer(world, cam, tex_size=opts.tex_size,
+                        seed=opts.seed if opts.world_seed is None else opts.world_seed, nthreads=opts.nthreads)
     imagers = (Imager(cam.width, cam.height, opts.seed * 2 + 1, opts.noise, opts.blur),
                Imager(cam.width, cam.height, opts.seed * 2 + 2, opts.noise, opts.blur))
     T_lr = np.eye(4)
