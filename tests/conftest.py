@@ -49,3 +49,18 @@ def lap1_map(two_laps, tmp_path_factory):
     out = tmp_path_factory.mktemp("lap1") / "map"
     run_map(seq, out, max_frames=n1, progress=False)
     return out / "saved.map", n1
+
+
+@pytest.fixture(scope="session")
+def lap2_stereo(two_laps, lap1_map, tmp_path_factory):
+    """Lap 2 of ``two_laps`` relocalized (stereo) in ``lap1_map``: (output folder, summary,
+    map digest before the run)."""
+    import hashlib
+
+    from vslam.io import open_sequence
+    from vslam.relocalize import run_relocalize
+    map_path, n1 = lap1_map
+    before = hashlib.sha256(map_path.read_bytes()).hexdigest()
+    out = tmp_path_factory.mktemp("lap2") / "reloc"
+    s = run_relocalize(map_path, open_sequence(two_laps), out, start=n1, progress=False)
+    return out, s, before

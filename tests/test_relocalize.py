@@ -16,7 +16,8 @@ def _digest(p):
 
 
 @pytest.mark.parametrize("mono", [False, True])
-def test_second_lap_localizes_in_the_first_laps_map(two_laps, lap1_map, tmp_path, mono):
+def test_second_lap_localizes_in_the_first_laps_map(two_laps, lap1_map, lap2_stereo, tmp_path,
+                                                    mono):
     """Lap 2 runs 0.5 m to the side under other light with moved chairs. Stereo: ≥ 95 % of
     frames localized; one camera: ≥ 90 %. Errors are against ground truth in the map frame, so
     they cannot beat the map's own error: this small fast sequence (320×240, 10 cm per frame)
@@ -24,16 +25,20 @@ def test_second_lap_localizes_in_the_first_laps_map(two_laps, lap1_map, tmp_path
     mono alike; the test allows 1.6× (stereo) and 2× (mono). The accuracy targets proper are
     measured at 640×480 by tools/bench_reloc.py. The map file is byte-identical afterwards."""
     map_path, n1 = lap1_map
-    before = _digest(map_path)
     seq = open_sequence(two_laps)
-    s = run_relocalize(map_path, seq, tmp_path / "r", mono=mono, start=n1, progress=False)
+    if mono:
+        before = _digest(map_path)
+        out = tmp_path / "r"
+        s = run_relocalize(map_path, seq, out, mono=True, start=n1, progress=False)
+    else:
+        out, s, before = lap2_stereo
     assert _digest(map_path) == before
     assert s["frames"] == len(seq) - n1
     assert s["localized_fraction"] >= (0.90 if mono else 0.95)
     m = json.loads((map_path.parent / "metrics.json").read_text())["metrics"]
     assert s["errors"]["median_m"] <= (2.0 if mono else 1.6) * m["ate_se3"]["rmse"]
-    rows = json.loads((tmp_path / "r" / "status.json").read_text())["frames"]
-    tum = (tmp_path / "r" / "trajectory.tum").read_text().split("\n")
+    rows = json.loads((out / "status.json").read_text())["frames"]
+    tum = (out / "trajectory.tum").read_text().split("\n")
     assert len([x for x in tum if x and not x.startswith("#")]) == s["localized"]
     assert {r["state"] for r in rows} <= {"tracking", "relocalized", "lost"}
 

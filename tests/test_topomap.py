@@ -38,23 +38,21 @@ def test_lap_consistent_labels_on_ground_truth(two_laps):
     assert (off == 1).all()
 
 
-def test_build_from_vslam_runs_and_show(two_laps, lap1_map, tmp_path, capsys):
+def test_build_from_vslam_runs_and_show(two_laps, lap1_map, lap2_stereo, tmp_path, capsys):
     """The mapping run and a relocalized lap 2: every localized frame labelled; show flags thin
     nodes; the labels of lap 2 mostly agree with labels of its ground truth in the map frame."""
     from topomap.cli import main
-    from vslam.relocalize import run_relocalize
     map_path, n1 = lap1_map
     seq = open_sequence(two_laps)
-    run_relocalize(map_path, seq, tmp_path / "lap2", start=n1, progress=False)
+    lap2 = lap2_stereo[0]
     out = tmp_path / "topo"
-    assert main(["build", "--map", str(map_path), "--runs", str(tmp_path / "lap2"), "--out",
-                 str(out)]) == 0
+    assert main(["build", "--map", str(map_path), "--runs", str(lap2), "--out", str(out)]) == 0
     doc = json.loads((out / "topomap.json").read_text())
     assert doc["closed"] and doc["nodes"][-1]["neighbours"] == [0, len(doc["nodes"]) - 2]
     assert "heading" in doc["labelling"]
     lines = (out / "labels.csv").read_text().splitlines()
     assert lines[0] == "run,frame,timestamp,node,distance_m" and len(lines) == 1 + len(seq)
-    assert doc["runs"]["lap2"]["labelled"] >= 0.95 * (len(seq) - n1)
+    assert doc["runs"][lap2.name]["labelled"] >= 0.95 * (len(seq) - n1)
     assert (out / "topomap.png").stat().st_size > 0
     assert main(["show", str(out), "--min-frames", "1000"]) == 0
     text = capsys.readouterr().out

@@ -26,25 +26,47 @@ sys.path.insert(0, str(ROOT))
 PEER = ROOT.parent / "shared" / "peers" / "run_orbslam3_kitti.py"
 
 
-def score(est, gt, lengths):
+def score(est, gt, lengths, n_frames=None):
+    """ATE / KITTI metrics, over the first ``n_frames`` only when given (lap 1)."""
     from vslam import metrics as M
+    if n_frames is not None:
+        from vslam.io.trajectory import Trajectory
+        keep = est.timestamps <= gt.timestamps[n_frames - 1] + 1e-6
+        est = Trajectory(est.timestamps[keep], est.poses[keep])
+        gt = Trajectory(gt.timestamps[:n_frames], gt.poses[:n_frames])
     ate, _, _ = M.ate(est, gt, "se3")
     k = M.kitti_odometry(est, gt, lengths=lengths, step=1 if len(gt) < 500 else 10)
     return dict(ate_m=ate.stats["rmse"], t_err_percent=k["t_err_percent"],
                 r_err_deg_per_m=k["r_err_deg_per_m"], poses=ate.stats["n"])
 
 
+def lap1_frames(seq_dir: Path):
+    """Frames of lap 1 when the folder is the kitti/ layout of a rendered multi-lap sequence."""
+    laps = seq_dir.parent / "laps.txt"
+    if seq_dir.name == "kitti" and laps.is_file():
+        lap = np.loadtxt(laps, dtype=int, ndmin=1)
+        if lap.max() > 0:
+            return int((lap == 0).sum())
+    return None
+
+
 def run_ours(seq_dir: Path, lengths, max_frames=None):
     from vslam.io import open_sequence
     from vslam.io.trajectory import read_tum
     from vslam.slam import run_map
+    from vslam.tracking import TrackerParams
     seq = open_sequence(seq_dir)
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     with tempfile.TemporaryDirectory() as tmp:
-        s = run_map(seq, Path(tmp) / "out", max_frames=max_frames, progress=False)
+        # odometry: loop closing off (ORB-SLAM3's loop closer stays on; see bench_loops)
+        s = run_map(seq, Path(tmp) / "out", TrackerParams(loop_closing=False),
+                    max_frames=max_frames, progress=False)
         est = read_tum(Path(tmp) / "out" / "trajectory.tum")
     gt = seq.ground_truth()
     res = score(est, gt, lengths)
+    n1 = lap1_frames(seq_dir)
+    if n1:
+        res["lap1"] = score(est, gt, lengths, n1)
     res.update(ms_per_frame=s["ms_per_frame"], lost=s["lost_frames"], keyframes=s["keyframes"],
                frames=s["frames"], peak_rss_mb=s["peak_rss_mb"],
                rss_growth_mb_per_1000_frames=max(s["peak_rss_mb"] - rss_before, 0.0) * 1000
@@ -66,6 +88,9 @@ def run_orb3(seq_dir: Path, py: str, vocab: str, lengths):
         with open(times) as f:
             vo = [float(r["vo_ms"]) for r in csv.DictReader(f)]
     res = score(est, seq.ground_truth(), lengths)
+    n1 = lap1_frames(seq_dir)
+    if n1:
+        res["lap1"] = score(est, seq.ground_truth(), lengths, n1)
     res.update(ms_per_frame=float(np.median(vo)), wall_s=wall, frames=len(vo))
     return res
 
@@ -104,6 +129,12 @@ def main(argv=None) -> int:
             print(f"{Path(r['sequence']).name:<32} {name:<9} {m['ate_m']:>7.3f} "
                   f"{m['t_err_percent']:>8.3f} {m['r_err_deg_per_m']:>10.4f} "
                   f"{m['ms_per_frame']:>9.1f} {m.get('lost', 0):>5}")
+        for name in ("ours", "orbslam3"):
+            m = r.get(name) or {}
+            if "lap1" in m:
+                x = m["lap1"]
+                print(f"{'  lap 1':<32} {name:<9} {x['ate_m']:>7.3f} {x['t_err_percent']:>8.3f} "
+                      f"{x['r_err_deg_per_m']:>10.4f}")
         if "speed_ratio_ours_over_orb3" in r:
             print(f"{'':<32} ratio ours/ORB-SLAM3 per frame: {r['speed_ratio_ours_over_orb3']:.2f}")
     write_json(Path(args.out) / "bench_vslam.json", dict(benchmark="bench_vslam", lengths=lengths,
