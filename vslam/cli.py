@@ -265,11 +265,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", required=True, help="output folder")
     e.set_defaults(func=cmd_eval)
 
-    mp = sub.add_parser("map", help="stereo ORB tracking with GTSAM local bundle adjustment",
+    mp = sub.add_parser("map", help="stereo ORB SLAM: tracking, GTSAM local BA, loop closing",
                         description="Track a stereo sequence (ORB features, stereo matching, "
                         "motion model + projection search, PnP fallback, keyframes, local BA "
-                        "with GTSAM stereo factors) and write trajectories, a map, a point "
-                        "cloud, stats and, with ground truth, metrics and a plot.")
+                        "with GTSAM stereo factors, loop closing) and write trajectories, a "
+                        "saved map, a point cloud, stats and, with ground truth, metrics and a "
+                        "plot.")
     mp.add_argument("seq")
     mp.add_argument("--out", required=True)
     mp.add_argument("--settings", default=None, help="ORB-SLAM2 settings YAML (camera)")
