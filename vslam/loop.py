@@ -67,11 +67,11 @@ class LoopCloser:
     def __init__(self, tracker, params: LoopParams | None = None, background: bool = True):
         self.t = tracker
         self.p = params or LoopParams()
-        self.index = PlaceIndex()
+        self._pool = ThreadPoolExecutor(1) if background else None
+        self.index = PlaceIndex(pool=self._pool)  # vocabulary (re)training in the background
         self.loops: list[Loop] = []
         self.rejected = dict(consistency=0, drift=0, geometry=0)
         self._streak = []  # recent verified (query, match, correction)
-        self._pool = ThreadPoolExecutor(1) if background else None
         self._job = None
         self._path = [0.0]  # cumulative keyframe path length
 
@@ -253,6 +253,7 @@ class LoopCloser:
 
     def finish(self):
         self.poll(wait=True)
+        self.index.poll(wait=True)
 
 
 def _solve_pose_graph(snap):

@@ -101,7 +101,7 @@ class PlaceIndex:
     re-indexed, when the keyframe count has grown ``regrow``× since the last training."""
 
     def __init__(self, min_train: int = 8, regrow: float = 2.0, max_train_desc: int = 20000,
-                 k: int = 16, levels: int = 3):
+                 k: int = 16, levels: int = 3, pool=None):
         self.min_train, self.regrow, self.max_train_desc = min_train, regrow, max_train_desc
         self.k, self.levels = k, levels
         self.voc: Vocabulary | None = None
@@ -111,40 +111,48 @@ class PlaceIndex:
         self._vec: list = []  # per keyframe: (word ids, weights)
         self._matrix = None  # CSC, rows = keyframes with a vector
         self._trained_on = 0
+        self.pool = pool  # an executor: (re)training runs there, adopted when done
+        self._job = None
 
     def __len__(self) -> int:
         return len(self.kf_ids)
 
     def add(self, kf_id: int, desc: np.ndarray) -> None:
+        self.poll()
         self.kf_ids.append(kf_id)
         self.kf_desc.append(desc)
-        if self.voc is None:
-            if len(self.kf_ids) >= self.min_train:
-                self.retrain()
-            return
-        if len(self.kf_ids) >= self.regrow * self._trained_on:
-            self.retrain()
-        else:
+        due = (len(self.kf_ids) >= self.min_train if self.voc is None
+               else len(self.kf_ids) >= self.regrow * self._trained_on)
+        if self.voc is not None:
             self._vec.append(self.vector(desc))
             self._matrix = None
+        if due and self._job is None:
+            if self.pool is None:
+                self._adopt(*_train(list(self.kf_desc), self.max_train_desc, self.k,
+                                    self.levels))
+            else:
+                self._job = self.pool.submit(_train, list(self.kf_desc), self.max_train_desc,
+                                             self.k, self.levels)
+
+    def poll(self, wait: bool = False) -> None:
+        """Adopt a vocabulary trained in the background, when it is ready."""
+        if self._job is not None and (wait or self._job.done()):
+            job, self._job = self._job, None
+            self._adopt(*job.result())
+
+    def _adopt(self, voc, idf, vecs):
+        """Switch to a new vocabulary: its IDF and the vectors of the keyframes it was trained
+        on; keyframes added since are indexed with it here."""
+        n = len(vecs)
+        self.voc, self.idf = voc, idf
+        self._trained_on = n
+        self._vec = list(vecs) + [self.vector(d) for d in self.kf_desc[n:]]
+        self._matrix = None
 
     def retrain(self, voc: Vocabulary | None = None) -> None:
         """Train a vocabulary on (a sample of) the indexed descriptors — or adopt ``voc`` —
-        then recompute IDF and every keyframe's vector."""
-        if voc is None:
-            rng = np.random.default_rng(len(self.kf_ids))
-            alld = np.concatenate(self.kf_desc)
-            if len(alld) > self.max_train_desc:
-                alld = alld[rng.choice(len(alld), self.max_train_desc, replace=False)]
-            voc = Vocabulary.train(alld, self.k, self.levels)
-        self.voc = voc
-        self._trained_on = len(self.kf_ids)
-        words = [np.unique(voc.words(d)) for d in self.kf_desc]
-        df = np.bincount(np.concatenate(words), minlength=voc.n_words) if words else \
-            np.zeros(voc.n_words)
-        self.idf = np.log(max(len(words), 1) / np.maximum(df, 1)) + 1e-3
-        self._vec = [self.vector(d) for d in self.kf_desc]
-        self._matrix = None
+        then recompute IDF and every keyframe's vector (here and now)."""
+        self._adopt(*_train(list(self.kf_desc), self.max_train_desc, self.k, self.levels, voc))
 
     def vector(self, desc: np.ndarray):
         """(word ids, weights) of a descriptor set: L1-normalised TF-IDF."""
@@ -165,6 +173,7 @@ class PlaceIndex:
 
     def score_all(self, desc: np.ndarray) -> dict:
         """{keyframe id: L1 score} for every indexed keyframe sharing a word with ``desc``."""
+        self.poll()
         if self.voc is None or not self._vec:
             return {}
         w, v = self.vector(desc)
@@ -178,3 +187,25 @@ class PlaceIndex:
         wb, vb = self.vector(desc_b)
         _, ia, ib = np.intersect1d(wa, wb, assume_unique=True, return_indices=True)
         return float(np.minimum(va[ia], vb[ib]).sum())
+
+
+def _train(kf_desc: list, max_desc: int, k: int, levels: int, voc: Vocabulary | None = None):
+    """(vocabulary, IDF, per-keyframe vectors) from keyframe descriptors; touches nothing else,
+    so it can run in another thread."""
+    if voc is None:
+        rng = np.random.default_rng(len(kf_desc))
+        alld = np.concatenate(kf_desc)
+        if len(alld) > max_desc:
+            alld = alld[rng.choice(len(alld), max_desc, replace=False)]
+        voc = Vocabulary.train(alld, k, levels)
+    words = [voc.words(d) for d in kf_desc]
+    uniq = [np.unique(w) for w in words]
+    df = np.bincount(np.concatenate(uniq), minlength=voc.n_words) if uniq else \
+        np.zeros(voc.n_words)
+    idf = np.log(max(len(words), 1) / np.maximum(df, 1)) + 1e-3
+    vecs = []
+    for w in words:
+        u, c = np.unique(w, return_counts=True)
+        v = c * idf[u]
+        vecs.append((u, v / max(v.sum(), 1e-12)))
+    return voc, idf, vecs
