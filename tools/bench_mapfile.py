@@ -10,7 +10,6 @@ load time (median of 3), file size in MB per 1000 keyframes, peak RSS growth whi
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import tempfile
