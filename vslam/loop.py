@@ -18,12 +18,13 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
+from .features import Features
 from .geometry import inv_pose, rigid, rotation_angle
 from .optimize import optimize_pose
 from .place import PlaceIndex
+from .tracking import pnp_from_descriptors
 
 
 @dataclass
@@ -146,34 +147,19 @@ class LoopCloser:
         pts = mp.points_of(group)
         if pts.size < self.p.min_matches:
             return None
-        bf = cv2.BFMatcher(cv2.NORM_HAMMING)
-        pairs = bf.knnMatch(kf.desc, mp.desc[pts], k=2)
-        good = [(a.queryIdx, a.trainIdx) for a, *b in pairs
-                if a.distance < 64 and (not b or a.distance < 0.75 * b[0].distance)]
-        if len(good) < self.p.min_matches:
+        fl = Features(kf.xy, kf.octave, kf.desc)
+        res = pnp_from_descriptors(fl, mp, pts, cam.K, ratio=0.75,
+                                   min_matches=self.p.min_matches, iterations=300)
+        if res is None:
             self.rejected["geometry"] += 1
             return None
-        qi = np.array([g[0] for g in good])
-        ti = pts[np.array([g[1] for g in good])]
-        ok, rvec, tvec, inl = cv2.solvePnPRansac(mp.xyz[ti], kf.xy[qi].astype(np.float64), cam.K,
-                                                 None, iterationsCount=300, reprojectionError=3.0,
-                                                 confidence=0.999, flags=cv2.SOLVEPNP_EPNP)
-        if not ok or inl is None or len(inl) < self.p.min_matches:
-            self.rejected["geometry"] += 1
-            return None
-        R, _ = cv2.Rodrigues(rvec)
-        T_cw = np.eye(4)
-        T_cw[:3, :3], T_cw[:3, 3] = R, tvec.ravel()
-        inl = inl.ravel()
-        T, ok_mask = optimize_pose(inv_pose(T_cw), mp.xyz[ti[inl]], kf.xy[qi[inl]].astype(float),
-                                   kf.ur[qi[inl]].astype(float), t.inv_sigma2[kf.octave[qi[inl]]],
-                                   cam)
+        T0, qi, ti = res
+        T, ok_mask = optimize_pose(T0, mp.xyz[ti], kf.xy[qi].astype(float),
+                                   kf.ur[qi].astype(float), t.inv_sigma2[kf.octave[qi]], cam)
         if ok_mask.sum() < self.p.min_matches:
             self.rejected["geometry"] += 1
             return None
         # more of the group's points, by projection from the verified pose
-        from .features import Features
-        fl = Features(kf.xy, kf.octave, kf.desc)
         saved = t._tree
         t._tree = None
         assoc = t._search_projection(T, fl, kf.ur, pts, mp.desc[pts], t.p.local_radius * 2)

@@ -15,13 +15,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from .errors import CalibrationError, SequenceError, VslamError
 from .features import stereo_match
 from .geometry import inv_pose, rigid
 from .optimize import optimize_pose
+from .tracking import pnp_from_descriptors
 
 TRACKING, RELOCALIZED, LOST = "tracking", "relocalized", "lost"
 
@@ -113,7 +113,6 @@ class Localizer:
         scores = self.place.score_all(fl.desc)
         need = self.p.min_inliers_reloc_mono if (self.mono or (ur < 0).all()) \
             else self.p.min_inliers_reloc
-        bf = cv2.BFMatcher(cv2.NORM_HAMMING)
         for k, _ in sorted(scores.items(), key=lambda x: -x[1])[:self.p.candidates]:
             cand = mp.keyframes[k]
             group = [cand] + [mp.keyframes[o] for o in sorted(
@@ -121,24 +120,12 @@ class Localizer:
             pts = mp.points_of(group)
             if pts.size < 20:
                 continue
-            pairs = bf.knnMatch(fl.desc, mp.desc[pts], k=2)
-            good = [(a.queryIdx, a.trainIdx) for a, *b in pairs
-                    if a.distance < 64 and (not b or a.distance < 0.8 * b[0].distance)]
-            if len(good) < 15:
+            res = pnp_from_descriptors(fl, mp, pts, cam.K, ratio=0.8, min_matches=15)
+            if res is None:
                 continue
-            qi = np.array([g[0] for g in good])
-            ti = pts[np.array([g[1] for g in good])]
-            ok, rvec, tvec, inl = cv2.solvePnPRansac(
-                mp.xyz[ti], fl.xy[qi].astype(np.float64), cam.K, None, iterationsCount=200,
-                reprojectionError=3.0, confidence=0.999, flags=cv2.SOLVEPNP_EPNP)
-            if not ok or inl is None or len(inl) < 15:
-                continue
-            R, _ = cv2.Rodrigues(rvec)
-            T_cw = np.eye(4)
-            T_cw[:3, :3], T_cw[:3, 3] = R, tvec.ravel()
-            inl = inl.ravel()
-            T, m = optimize_pose(inv_pose(T_cw), mp.xyz[ti[inl]], fl.xy[qi[inl]].astype(float),
-                                 ur[qi[inl]].astype(float), t.inv_sigma2[fl.octave[qi[inl]]], cam)
+            T0, qi, ti = res
+            T, m = optimize_pose(T0, mp.xyz[ti], fl.xy[qi].astype(float), ur[qi].astype(float),
+                                 t.inv_sigma2[fl.octave[qi]], cam)
             if m.sum() < 15:
                 continue
             self.ref_kf = k

@@ -20,6 +20,33 @@ from .optimize import apply_ba, ba_problem, optimize_pose, solve_ba
 OK, LOST, INIT = "tracking", "lost", "initialised"
 
 
+def pnp_from_descriptors(fl, mp, pts, K, ratio: float = 0.8, max_dist: int = 64,
+                         min_matches: int = 15, iterations: int = 200):
+    """A frame's pose from map points ``pts`` alone: descriptor matches (ratio test) then
+    EPnP-RANSAC (3 px). Returns (T_wc, feature indices, point ids) of the RANSAC inliers, or
+    None with fewer than ``min_matches``. Shared by tracking recovery, loop verification and
+    relocalization."""
+    if len(pts) < min_matches or len(fl) < min_matches:
+        return None
+    pairs = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(fl.desc, mp.desc[pts], k=2)
+    good = [(a.queryIdx, a.trainIdx) for a, *b in pairs
+            if a.distance < max_dist and (not b or a.distance < ratio * b[0].distance)]
+    if len(good) < min_matches:
+        return None
+    qi = np.array([g[0] for g in good])
+    ti = pts[np.array([g[1] for g in good])]
+    ok, rvec, tvec, inl = cv2.solvePnPRansac(mp.xyz[ti], fl.xy[qi].astype(np.float64), K, None,
+                                             iterationsCount=iterations, reprojectionError=3.0,
+                                             confidence=0.999, flags=cv2.SOLVEPNP_EPNP)
+    if not ok or inl is None or len(inl) < min_matches:
+        return None
+    R, _ = cv2.Rodrigues(rvec)
+    T_cw = np.eye(4)
+    T_cw[:3, :3], T_cw[:3, 3] = R, tvec.ravel()
+    inl = inl.ravel()
+    return inv_pose(T_cw), qi[inl], ti[inl]
+
+
 @dataclass
 class TrackerParams:
     n_features: int = 2000
@@ -195,29 +222,14 @@ class Tracker:
 
     def _pnp(self, fl, ur, depth, local_pts):
         """Relocalise against the local map by descriptor matching + PnP-RANSAC."""
-        mp = self.map
-        if local_pts.size < 10 or len(fl) < 10:
+        res = pnp_from_descriptors(fl, self.map, local_pts, self.cam.K, ratio=0.8,
+                                   min_matches=15)
+        if res is None:
             return None
-        bf = cv2.BFMatcher(cv2.NORM_HAMMING)
-        pairs = bf.knnMatch(fl.desc, mp.desc[local_pts], k=2)
-        good = [(a.queryIdx, a.trainIdx) for a, *b in pairs
-                if a.distance < 64 and (not b or a.distance < 0.8 * b[0].distance)]
-        if len(good) < 15:
-            return None
-        qi = np.array([g[0] for g in good])
-        ti = local_pts[np.array([g[1] for g in good])]
-        ok, rvec, tvec, inl = cv2.solvePnPRansac(mp.xyz[ti], fl.xy[qi].astype(np.float64),
-                                                 self.cam.K, None, iterationsCount=200,
-                                                 reprojectionError=3.0, confidence=0.999,
-                                                 flags=cv2.SOLVEPNP_EPNP)
-        if not ok or inl is None or len(inl) < 15:
-            return None
-        R, _ = cv2.Rodrigues(rvec)
-        T_cw = np.eye(4)
-        T_cw[:3, :3], T_cw[:3, 3] = R, tvec.ravel()
+        T, qi, pi = res
         assoc = np.full(len(fl), -1)
-        assoc[qi[inl.ravel()]] = ti[inl.ravel()]
-        return inv_pose(T_cw), assoc
+        assoc[qi] = pi
+        return T, assoc
 
     # -----------------------------------------------------------------------------------------
     def _initialise(self, frame_idx, ts, fl, ur, depth, T_wc):
