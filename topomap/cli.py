@@ -5,7 +5,6 @@ import argparse
 import json
 import sys
 
-from vslam.errors import VslamError
 
 
 def cmd_build(args) -> int:
@@ -71,16 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 0
-    try:
-        return args.func(args)
-    except VslamError as e:
-        print(f"topomap {args.command}: error: {e}", file=sys.stderr)
-        return 2
+    from vslam.cli import dispatch
+    return dispatch(build_parser(), argv, "topomap")
 
 
 if __name__ == "__main__":

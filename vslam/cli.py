@@ -360,8 +360,9 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> int:
-    parser = build_parser()
+def dispatch(parser: argparse.ArgumentParser, argv, prog: str) -> int:
+    """Parse, run the chosen sub-command, and turn the toolkit's errors into one line on stderr
+    and exit code 2 (shared by the vslam and topomap command lines)."""
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
@@ -369,11 +370,15 @@ def main(argv=None) -> int:
     try:
         return args.func(args)
     except VslamError as e:
-        print(f"vslam {args.command}: error: {e}", file=sys.stderr)
+        print(f"{prog} {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+
+
+def main(argv=None) -> int:
+    return dispatch(build_parser(), argv, "vslam")
 
 
 if __name__ == "__main__":
