@@ -78,6 +78,9 @@ class LoopCloser:
 
     # ------------------------------------------------------------------------------------
     def on_keyframe(self, kf) -> None:
+        # a correction solved in the background is applied at the next keyframe: the same
+        # result in every run, whatever the thread timing
+        self.poll(wait=True)
         kfs = self.t.map.keyframes
         if kf.id > 0:
             self._path.append(self._path[-1] + float(np.linalg.norm(

@@ -118,7 +118,9 @@ class PlaceIndex:
         return len(self.kf_ids)
 
     def add(self, kf_id: int, desc: np.ndarray) -> None:
-        self.poll()
+        # a background training is joined at the next keyframe: the same vocabulary at the
+        # same keyframe in every run, whatever the thread timing
+        self.poll(wait=True)
         self.kf_ids.append(kf_id)
         self.kf_desc.append(desc)
         due = (len(self.kf_ids) >= self.min_train if self.voc is None
@@ -173,7 +175,6 @@ class PlaceIndex:
 
     def score_all(self, desc: np.ndarray) -> dict:
         """{keyframe id: L1 score} for every indexed keyframe sharing a word with ``desc``."""
-        self.poll()
         if self.voc is None or not self._vec:
             return {}
         w, v = self.vector(desc)

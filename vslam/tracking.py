@@ -248,10 +248,7 @@ class Tracker:
         t0 = time.perf_counter()
         job = self._pool.submit(self._extract_right, right)
         self._poll_mapping()
-        if self.loop is not None and self._ba is None:
-            info_loop = self.loop.poll()
-        else:
-            info_loop = False
+        info_loop = False  # loop corrections are applied at keyframes (deterministic)
         fl, ur, depth = self._frame_features(left, right, job)
         self._tree = None
         info = dict(frame=frame_idx, timestamp=ts, features=len(fl),
@@ -305,8 +302,11 @@ class Tracker:
             info["pose"] = kf.T_wc.copy()
             if self.loop is not None:
                 n_loops = len(self.loop.loops)
+                pending = self.loop._job is not None
                 self.loop.on_keyframe(kf)
                 info["loop"] = len(self.loop.loops) > n_loops
+                info["loop_corrected"] = pending
+                info["pose"] = kf.T_wc.copy()  # a correction may have moved it
             info["keyframe"] = True
             assoc = kf.point_ids
         self.last_frame = (fl, assoc.copy())
