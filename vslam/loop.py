@@ -58,7 +58,8 @@ class Loop:
     time_s: float
 
 
-def _grid_cells(xy, w, h, n=4):
+def grid_cells(xy, w, h, n=4):
+    """How many cells of an n×n image grid the points ``xy`` fall in (spread of inliers)."""
     c = np.minimum((xy[:, 0] * n / w).astype(int), n - 1) + n * np.minimum(
         (xy[:, 1] * n / h).astype(int), n - 1)
     return len(np.unique(c))
@@ -168,7 +169,7 @@ class LoopCloser:
         assoc = t._search_projection(T, fl, kf.ur, pts, mp.desc[pts], t.p.local_radius * 2)
         t._tree = saved
         T2, inl2, assoc = t._pose_from_assoc(T, fl, kf.ur, assoc)
-        if inl2.size < self.p.min_inliers or _grid_cells(kf.xy[inl2], cam.width,
+        if inl2.size < self.p.min_inliers or grid_cells(kf.xy[inl2], cam.width,
                                                          cam.height) < self.p.min_cells:
             self.rejected["geometry"] += 1
             return None

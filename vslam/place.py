@@ -151,11 +151,6 @@ class PlaceIndex:
         self._vec = list(vecs) + [self.vector(d) for d in self.kf_desc[n:]]
         self._matrix = None
 
-    def retrain(self, voc: Vocabulary | None = None) -> None:
-        """Train a vocabulary on (a sample of) the indexed descriptors — or adopt ``voc`` —
-        then recompute IDF and every keyframe's vector (here and now)."""
-        self._adopt(*_train(list(self.kf_desc), self.max_train_desc, self.k, self.levels, voc))
-
     def vector(self, desc: np.ndarray):
         """(word ids, weights) of a descriptor set: L1-normalised TF-IDF."""
         if self.voc is None or len(desc) == 0:
@@ -182,12 +177,6 @@ class PlaceIndex:
         vals = np.minimum(sub.data, np.repeat(v, np.diff(sub.indptr)))
         s = np.bincount(sub.indices, weights=vals, minlength=sub.shape[0])
         return {self.kf_ids[r]: float(s[r]) for r in np.flatnonzero(s > 0)}
-
-    def score(self, desc_a: np.ndarray, desc_b: np.ndarray) -> float:
-        wa, va = self.vector(desc_a)
-        wb, vb = self.vector(desc_b)
-        _, ia, ib = np.intersect1d(wa, wb, assume_unique=True, return_indices=True)
-        return float(np.minimum(va[ia], vb[ib]).sum())
 
 
 def _train(kf_desc: list, max_desc: int, k: int, levels: int, voc: Vocabulary | None = None):

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CalibrationError, SequenceError, VslamError
-from .features import stereo_match
 from .geometry import inv_pose, rigid
+from .loop import grid_cells
 from .optimize import optimize_pose
 from .tracking import pnp_from_descriptors
 
@@ -68,14 +68,10 @@ class Localizer:
         self.ref_kf = None
 
     def _features(self, left, right):
-        t = self.t
         if self.mono or right is None:
-            fl = t.extract(left)
+            fl = self.t.extract(left)
             return fl, np.full(len(fl), -1.0, np.float32)
-        job = t._pool.submit(t._extract_right, right)
-        fl = t.extract(left)
-        fr = job.result()
-        ur, _ = stereo_match(fl, fr, left, right, self.cam.bf, t.extract.scales)
+        fl, ur, _ = self.t._frame_features(left, right)
         return fl, ur
 
     def _local_points(self):
@@ -135,9 +131,7 @@ class Localizer:
             T, inl2, assoc = t._pose_from_assoc(T, fl, ur, assoc)
             if inl2.size < need:
                 continue
-            xy = fl.xy[inl2]
-            cells = len(np.unique(np.minimum((xy[:, 0] * 4 / cam.width).astype(int), 3)
-                                  + 4 * np.minimum((xy[:, 1] * 4 / cam.height).astype(int), 3)))
+            cells = grid_cells(fl.xy[inl2], cam.width, cam.height)
             if cells < self.p.min_cells:
                 continue
             return T, inl2, assoc

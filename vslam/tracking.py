@@ -248,11 +248,10 @@ class Tracker:
         t0 = time.perf_counter()
         job = self._pool.submit(self._extract_right, right)
         self._poll_mapping()
-        info_loop = False  # loop corrections are applied at keyframes (deterministic)
         fl, ur, depth = self._frame_features(left, right, job)
         self._tree = None
         info = dict(frame=frame_idx, timestamp=ts, features=len(fl),
-                    stereo=int((depth > 0).sum()), keyframe=False, loop_corrected=info_loop)
+                    stereo=int((depth > 0).sum()), keyframe=False, loop_corrected=False)
         if self.state in (None, LOST):
             base = self.last_good if self.state == LOST else np.eye(4)
             if self._initialise(frame_idx, ts, fl, ur, depth, base):
