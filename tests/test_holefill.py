@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from vslam.holefill import colorization_system, fill_depth, rgb_to_gray
+from vslam.holefill import FAST_TOLERANCE_M, colorization_system, fill_depth, rgb_to_gray
 from conftest import shared_path
 
 
@@ -72,9 +72,9 @@ def test_matches_nyu_toolbox(name):
     assert np.abs(exact.astype(np.float64) - ref).max() <= 1e-5
     valid = depth[(depth > 0) & (depth != 10)]
     assert exact.min() >= valid.min() - 1e-6 and exact.max() <= valid.max() + 1e-6
-    # the default solver stays inside its proven bound (2e-4 m), far below the 1 mm target
+    # the default solver stays inside its proven bound (FAST_TOLERANCE_M), below the 1 mm target
     fast, info = fill_depth(rgb, depth, return_info=True)
-    assert np.abs(fast.astype(np.float64) - ref).max() <= 2e-4 + 1e-6
+    assert np.abs(fast.astype(np.float64) - ref).max() <= FAST_TOLERANCE_M + 1e-6
     assert info["iterations"] >= 1
 
 

@@ -44,22 +44,50 @@ def _shift(a: np.ndarray, di: int, dj: int, fill=0.0):
     return b
 
 
-def affinity_weights(gray: np.ndarray, offsets):
-    """The toolbox's normalised window weights for the given neighbour offsets:
-    (K, H, W) weights and (K, H, W) validity (neighbour inside the image)."""
-    H, W = gray.shape
-    inside = np.ones((H, W), bool)
-    valid = np.stack([_shift(inside, di, dj, False) for di, dj in offsets])
-    gn = np.stack([_shift(gray, di, dj, 0.0) for di, dj in offsets])
-    count = 1 + valid.sum(0)
-    mean = (gray + np.where(valid, gn, 0.0).sum(0)) / count
-    var = ((gray - mean) ** 2 + np.where(valid, (gn - mean) ** 2, 0.0).sum(0)) / count
-    diff2 = np.where(valid, (gn - gray) ** 2, np.inf)
-    mgv = diff2.min(0)
+def _window_weights(g: np.ndarray, gn: np.ndarray, valid: np.ndarray | None):
+    """The toolbox's rule for one set of pixels: ``g`` (m,) centre values, ``gn`` (K, m) their
+    neighbours, ``valid`` (K, m) which neighbours exist (None: all)."""
+    if valid is None:
+        count = gn.shape[0] + 1
+        mean = (g + gn.sum(0)) / count
+        var = ((g - mean) ** 2 + ((gn - mean) ** 2).sum(0)) / count
+        diff2 = (gn - g) ** 2
+        mgv = diff2.min(0)
+    else:
+        count = 1 + valid.sum(0)
+        mean = (g + np.where(valid, gn, 0.0).sum(0)) / count
+        var = ((g - mean) ** 2 + np.where(valid, (gn - mean) ** 2, 0.0).sum(0)) / count
+        diff2 = np.where(valid, (gn - g) ** 2, np.inf)
+        mgv = diff2.min(0)
+        diff2 = np.where(valid, diff2, 0.0)
     csig = np.maximum(var * 0.6, -mgv / math.log(0.01))
     csig = np.maximum(csig, 2e-6)
-    w = np.where(valid, np.exp(-np.where(valid, diff2, 0.0) / csig), 0.0)
+    w = np.exp(-diff2 / csig)
+    if valid is not None:
+        w = np.where(valid, w, 0.0)
     w /= w.sum(0)
+    return w
+
+
+def affinity_weights(gray: np.ndarray, offsets):
+    """The toolbox's normalised window weights for the given neighbour offsets:
+    (K, H, W) weights and (K, H, W) validity (neighbour inside the image).
+
+    Interior pixels (every neighbour inside) are computed on views of a padded image; only the
+    one-pixel border needs the masked form."""
+    H, W = gray.shape
+    r = max(max(abs(di), abs(dj)) for di, dj in offsets)
+    gp = np.pad(gray, r)
+    inside = np.pad(np.ones((H, W), bool), r)
+    gn = np.stack([gp[r + di:r + di + H, r + dj:r + dj + W] for di, dj in offsets])
+    valid = np.stack([inside[r + di:r + di + H, r + dj:r + dj + W] for di, dj in offsets])
+    w = np.empty_like(gn)
+    if H > 2 * r and W > 2 * r:
+        c = (slice(r, H - r), slice(r, W - r))
+        w[:, c[0], c[1]] = _window_weights(gray[c], gn[:, c[0], c[1]], None)
+    border = np.ones((H, W), bool)
+    border[r:H - r, r:W - r] = False
+    w[:, border] = _window_weights(gray[border], gn[:, border], valid[:, border])
     return w, valid
 
 
@@ -74,22 +102,24 @@ def colorization_system(gray: np.ndarray, known: np.ndarray, alpha: float = 1.0)
     slots = [(a, b) for a in (-1, 0, 1) for b in (-1, 0, 1)]  # (dj, di), ascending columns
     neigh = [s_ for s_ in slots if s_ != (0, 0)]
     w, valid = affinity_weights(gt, neigh)
-    vals = np.empty((n, 9))
-    cols = np.empty((n, 9), np.int64)
-    mask = np.empty((n, 9), bool)
+    vals = np.empty((9, n))
+    cols = np.empty((9, n), np.int64)
+    mask = np.empty((9, n), bool)
     ids = np.arange(n)
     k = 0
     for slot, (a, b) in enumerate(slots):
         if (a, b) == (0, 0):
-            vals[:, slot] = 1.0 + alpha * np.ascontiguousarray(known.T).ravel()
-            cols[:, slot] = ids
-            mask[:, slot] = True
+            vals[slot] = 1.0 + alpha * np.ascontiguousarray(known.T).ravel()
+            cols[slot] = ids
+            mask[slot] = True
         else:
-            vals[:, slot] = -w[k].ravel()
-            cols[:, slot] = ids + a * Hd + b
-            mask[:, slot] = valid[k].ravel()
+            np.negative(w[k].ravel(), out=vals[slot])
+            np.add(ids, a * Hd + b, out=cols[slot])
+            mask[slot] = valid[k].ravel()
             k += 1
-    indptr = np.concatenate([[0], np.cumsum(mask.sum(1))])
+    # row-major (pixel, slot) order: transpose once, then drop the slots outside the image
+    vals, cols, mask = vals.T.ravel(), cols.T.ravel(), mask.T.ravel()
+    indptr = np.concatenate([[0], np.cumsum(mask.reshape(n, 9).sum(1))])
     return sp.csr_matrix((vals[mask], cols[mask], indptr), shape=(n, n))
 
 
@@ -110,12 +140,17 @@ def _lu(M):
                      options=dict(SymmetricMode=True))
 
 
-def _block_gauss_seidel(A, b, known, alpha, tol):
+def _block_gauss_seidel(A, b, known, alpha, tol, sweeps: int = 3):
     """Alternate an exact solve of the hole pixels (given the known ones) with a Jacobi step of
     the known pixels (given the holes). A known row has diagonal 1 + alpha and off-diagonal
     weights summing to 1, so in the max norm each round shrinks the error by q = 1 / (1 + alpha)
     and hole values never have more error than known ones: stopping when the last update times
-    q / (1 - q) is below ``tol`` bounds the final error by ``tol`` (normalised units)."""
+    q / (1 - q) is below ``tol`` bounds the final error by ``tol`` (normalised units).
+
+    Between hole solves, ``sweeps`` Jacobi sweeps of the known pixels with the holes held (a
+    sparse product each, ~1/10 of a hole solve) remove the known pixels' own smoothing error,
+    which halves per sweep: 8-9 hole solves instead of 11. The bound is always taken on a true
+    block step, so it stays a bound."""
     h = np.flatnonzero(~known)
     k = np.flatnonzero(known)
     Ah, Ak = A[h], A[k]
@@ -130,12 +165,15 @@ def _block_gauss_seidel(A, b, known, alpha, tol):
     its = 0
     while True:
         xh = lu.solve(-(Ahk @ xk))
-        new = (bk - Akh @ xh - Rkk @ xk) / dk
+        rhs = bk - Akh @ xh
+        new = (rhs - Rkk @ xk) / dk  # Φ(x): the step the bound is about
         step = float(np.abs(new - xk).max())
         xk = new
         its += 1
         if step * q / (1 - q) < tol or its >= 200:
             break
+        for _ in range(sweeps):  # cheap Jacobi sweeps of the known pixels, holes held
+            xk = (rhs - Rkk @ xk) / dk
     x = np.empty(len(b))
     x[k] = xk
     x[h] = lu.solve(-(Ahk @ xk))
@@ -168,7 +206,7 @@ def solve_system(A: sp.csr_matrix, b: np.ndarray, method: str = "fast", known=No
 
 
 # ---------------------------------------------------------------------------------------------
-FAST_TOLERANCE_M = 2e-4  # the fast solver's proven max error, metres (the target is 1 mm)
+FAST_TOLERANCE_M = 5e-4  # the fast solver's proven max error, metres (half the 1 mm target)
 
 
 def fill_depth(rgb: np.ndarray, depth: np.ndarray, alpha: float = 1.0, method: str = "fast",

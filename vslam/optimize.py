@@ -69,34 +69,47 @@ def optimize_pose(T_wc: np.ndarray, pts_w: np.ndarray, uv: np.ndarray, ur: np.nd
     st = ur >= 0
     thr = np.where(st, CHI2_STEREO, CHI2_MONO)
     has_r = cam.bf is not None
+    fx, fy, cx, cy = cam.fx, cam.fy, cam.cx, cam.cy
+    bf = cam.bf if has_r else 0.0
     for r in range(rounds):
         m = inlier
-        Pw, obs, w = pts_w[m], uv[m], inv_sigma2[m]
+        Pw, w = pts_w[m], inv_sigma2[m]
+        ou, ov = uv[m, 0], uv[m, 1]
         smask = st[m] if has_r else np.zeros(len(Pw), bool)
         obs_r = np.where(smask, ur[m], 0.0)
         delta2 = thr[m]
+        k = len(Pw)
+        A = np.empty((3, k, 6))
         for _ in range(iters):
             P = Pw @ T_cw[:3, :3].T + T_cw[:3, 3]
             X, Y = P[:, 0], P[:, 1]
             iz = 1.0 / np.maximum(P[:, 2], 1e-6)
-            zero = np.zeros_like(iz)
-            # rows (u, v, u_right): residuals and d/dP; then d/dξ = [d/dP | P × d/dP]
-            E = np.stack([cam.fx * X * iz + cam.cx - obs[:, 0],
-                          cam.fy * Y * iz + cam.cy - obs[:, 1],
-                          np.where(smask, cam.fx * (X - (cam.baseline or 0.0)) * iz + cam.cx
-                                   - obs_r, 0.0)], 1)
-            JP = np.stack([np.stack([cam.fx * iz, zero, -cam.fx * X * iz * iz], 1),
-                           np.stack([zero, cam.fy * iz, -cam.fy * Y * iz * iz], 1),
-                           np.stack([cam.fx * iz, zero,
-                                     -cam.fx * (X - (cam.baseline or 0.0)) * iz * iz], 1)
-                           * smask[:, None]], 1)  # (k, 3, 3)
-            J = np.concatenate([JP, np.cross(P[:, None, :], JP)], axis=2)  # (k, 3, 6)
-            chi2 = (E * E).sum(1) * w
+            xz, yz = X * iz, Y * iz
+            pu = fx * xz + cx
+            eu, ev = pu - ou, fy * yz + cy - ov
+            er = np.where(smask, pu - bf * iz - obs_r, 0.0)
+            chi2 = (eu * eu + ev * ev + er * er) * w
             hub = np.where(chi2 <= delta2, 1.0, np.sqrt(delta2 / np.maximum(chi2, 1e-12))) * w
             sw = np.sqrt(hub)
-            A = (J * sw[:, None, None]).reshape(-1, 6)
-            H = A.T @ A
-            g = A.T @ (E * sw[:, None]).reshape(-1)
+            # whitened Jacobian rows (u, v, u_right) of a left perturbation exp(ξ)·T_cw,
+            # ξ = (ρ, φ): d/dρ = dπ/dP, d/dφ = P × dπ/dP, written out
+            a0 = fx * iz * sw
+            A[0, :, 0], A[0, :, 1], A[0, :, 2] = a0, 0.0, -a0 * xz
+            A[0, :, 3], A[0, :, 4], A[0, :, 5] = -a0 * X * yz, a0 * (P[:, 2] + X * xz), -a0 * Y
+            a1 = fy * iz * sw
+            A[1, :, 0], A[1, :, 1], A[1, :, 2] = 0.0, a1, -a1 * yz
+            A[1, :, 3], A[1, :, 4], A[1, :, 5] = -a1 * (P[:, 2] + Y * yz), a1 * X * yz, a1 * X
+            if has_r:
+                a2 = np.where(smask, a0, 0.0)
+                xr = xz - bf / fx * iz  # (X - baseline) / Z
+                A[2, :, 0], A[2, :, 1], A[2, :, 2] = a2, 0.0, -a2 * xr
+                A[2, :, 3], A[2, :, 4] = -a2 * Y * xr, a2 * (P[:, 2] + X * xr)
+                A[2, :, 5] = -a2 * Y
+            else:
+                A[2] = 0.0
+            Af = A.reshape(-1, 6)
+            H = Af.T @ Af
+            g = A[0].T @ (eu * sw) + A[1].T @ (ev * sw) + A[2].T @ (er * sw)
             try:
                 dx = -np.linalg.solve(H + 1e-9 * np.eye(6), g)
             except np.linalg.LinAlgError:

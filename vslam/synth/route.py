@@ -87,6 +87,9 @@ def drive(world: dict, laps: int, fps: float, speed: float, lap_offset: float, s
     yaw_j = _smooth_noise(rng, math.radians(2.0), (1.1, 3.3))
     spd = _smooth_noise(rng, 0.15, (3.0, 7.0))
     w_max = math.radians(max_turn_deg_s)
+    # a world may ask for a hard limit on the camera's own yaw rate (jitter included)
+    hard_w = rc.get("max_turn_deg_s")
+    hard_w = math.radians(float(hard_w)) if hard_w is not None else None
     blend = 4.0  # metres over which the sideways offset moves from one lap's to the next
 
     def lateral(k, s_in_lap):
@@ -102,6 +105,10 @@ def drive(world: dict, laps: int, fps: float, speed: float, lap_offset: float, s
         n = np.stack([-t[..., 1], t[..., 0]], -1)
         return route.point(s_in_lap) + n * lateral(k, s_in_lap)[..., None]
 
+    def heading(k, s_in_lap):
+        d = position(k, s_in_lap + 0.05) - position(k, s_in_lap - 0.05)
+        return math.atan2(d[1], d[0]) + yaw_j(s_in_lap + k * route.length)
+
     times, poses, lap_of = [], [], []
     dt = 1.0 / fps
     s = 0.0
@@ -109,8 +116,7 @@ def drive(world: dict, laps: int, fps: float, speed: float, lap_offset: float, s
         s -= route.length if k > 0 else 0.0  # carry the remainder of the last step over
         while s < route.length:
             p = position(k, s)
-            d = position(k, s + 0.05) - position(k, s - 0.05)
-            yaw = math.atan2(d[1], d[0]) + yaw_j(s + k * route.length)
+            yaw = heading(k, s)
             g = s + k * route.length
             R = camera_rotation(yaw, pit(g), rol(g))
             T = np.eye(4)
@@ -123,5 +129,12 @@ def drive(world: dict, laps: int, fps: float, speed: float, lap_offset: float, s
             kappa = float(route.curvature(s))
             kappa_eff = abs(kappa) / max(1.0 - kappa * float(lateral(k, s)), 0.2)
             v = min(speed * (1 + spd(g)), w_max / max(kappa_eff, 1e-6))
-            s += max(v, 0.1) * dt
+            step = max(v, 0.1) * dt
+            if hard_w is not None:
+                for _ in range(12):  # shorten the step until the heading turns slowly enough
+                    dyaw = (heading(k, s + step) - yaw + math.pi) % (2 * math.pi) - math.pi
+                    if abs(dyaw) <= hard_w * dt or step < 1e-3:
+                        break
+                    step *= 0.8
+            s += step
     return np.array(times), np.stack(poses), np.array(lap_of, int), route

@@ -2,18 +2,21 @@
 # false matches), benches and a few unique pictures; the route runs down one side and back.
 name: corridor
 room:
-  size: [22.0, 2.6, 2.6]
+  size: [22.0, 3.0, 2.6]
   materials: {floor: lino, ceiling: ceiling, walls: wall, east: end_wall, west: end_wall_b}
 ambient: 0.28
 lights:
-  - {at: [4.0, 1.3, 2.55], intensity: 0.9, falloff: 2.5}
-  - {at: [11.0, 1.3, 2.55], intensity: 0.9, falloff: 2.5}
-  - {at: [18.0, 1.3, 2.55], intensity: 0.9, falloff: 2.5}
+  - {at: [4.0, 1.5, 2.55], intensity: 0.9, falloff: 2.5}
+  - {at: [11.0, 1.5, 2.55], intensity: 0.9, falloff: 2.5}
+  - {at: [18.0, 1.5, 2.55], intensity: 0.9, falloff: 2.5}
 route:
-  waypoints: [[2.0, 0.8], [7.0, 0.75], [12.0, 0.8], [17.0, 0.75], [19.7, 0.8], [20.45, 1.05], [20.6, 1.3], [20.45, 1.55], [19.7, 1.8], [17.0, 1.85], [12.0, 1.8], [7.0, 1.85], [2.0, 1.8], [1.55, 1.55], [1.4, 1.3], [1.55, 1.05]]
+  # U-turns of 0.7 m radius, 1.3 m before the end walls, at no more than 35 deg/s: a robot turning
+  # on the spot in front of a plain wall from half a metre sees nothing to track (no system can)
+  waypoints: [[2.0, 0.8], [7.0, 0.75], [12.0, 0.8], [17.0, 0.75], [20.0, 0.8], [20.49, 1.005], [20.7, 1.5], [20.49, 1.995], [20.0, 2.2], [17.0, 2.25], [12.0, 2.2], [7.0, 2.25], [2.0, 2.2], [1.51, 1.995], [1.3, 1.5], [1.51, 1.005]]
   height: 0.55
   max_offset: 0.15
   lateral_noise: 0.03
+  max_turn_deg_s: 35
 materials:
   lino: {kind: tiles, seed: 61, color: [0.6, 0.58, 0.5], n: 4, grout: [0.45, 0.43, 0.38], jitter: 0.15, tile: 1.2}
   ceiling: {kind: tiles, seed: 62, color: [0.9, 0.9, 0.88], n: 2, grout: [0.7, 0.7, 0.7], jitter: 0.03, tile: 1.2}
@@ -31,6 +34,10 @@ materials:
   pic_e: {kind: poster, seed: 74}
   pic_f: {kind: poster, seed: 75}
   notice: {kind: poster, seed: 76, background: [0.8, 0.7, 0.4]}
+  pic_g: {kind: poster, seed: 78}
+  pic_h: {kind: poster, seed: 79}
+  pic_i: {kind: poster, seed: 80}
+  notice_b: {kind: poster, seed: 81, background: [0.6, 0.75, 0.85]}
   bin: {kind: metal, seed: 77, color: [0.3, 0.45, 0.3], tile: 0.5}
 objects:
   - {type: door, wall: south, along: 3.0, size: [0.9, 2.05], material: door, frame_material: door_frame}
@@ -48,8 +55,13 @@ objects:
   - {type: picture, wall: north, along: 10.5, z: 1.1, size: [0.7, 0.9], material: pic_e}
   - {type: picture, wall: north, along: 15.6, z: 1.2, size: [1.1, 0.6], material: pic_f}
   - {type: picture, wall: south, along: 19.6, z: 1.3, size: [0.5, 0.7], material: notice}
+  # the side walls where the camera looks half-way through a U-turn
+  - {type: picture, wall: south, along: 21.0, z: 1.2, size: [0.7, 0.9], material: pic_g}
+  - {type: picture, wall: north, along: 21.1, z: 1.3, size: [0.9, 0.6], material: pic_h}
+  - {type: picture, wall: south, along: 0.9, z: 1.25, size: [0.8, 0.6], material: pic_i}
+  - {type: picture, wall: north, along: 1.0, z: 1.15, size: [0.6, 0.8], material: notice_b}
   - {type: box, at: [11.0, 0.2], size: [1.4, 0.4, 0.45], material: bench, movable: true, move: 0.1}
-  - {type: box, at: [16.0, 2.4], size: [1.4, 0.4, 0.45], material: bench, movable: true, move: 0.1}
-  - {type: box, at: [6.8, 2.42], size: [0.35, 0.35, 0.6], material: bin, movable: true, move: 0.08}
+  - {type: box, at: [16.0, 2.8], size: [1.4, 0.4, 0.45], material: bench, movable: true, move: 0.1}
+  - {type: box, at: [6.8, 2.82], size: [0.35, 0.35, 0.6], material: bin, movable: true, move: 0.08}
   - {type: box, at: [11.0, 0.01], size: [22.0, 0.02, 0.1], material: skirting}
-  - {type: box, at: [11.0, 2.59], size: [22.0, 0.02, 0.1], material: skirting}
+  - {type: box, at: [11.0, 2.99], size: [22.0, 0.02, 0.1], material: skirting}
