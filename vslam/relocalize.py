@@ -66,6 +66,7 @@ class Localizer:
         self.T_last = None
         self.velocity = np.eye(4)
         self.ref_kf = None
+        self.last_pts = None  # map points matched in the last localized frame
 
     def _features(self, left, right):
         if self.mono or right is None:
@@ -90,7 +91,10 @@ class Localizer:
         t = self.t
         T_pred = rigid(self.T_last @ self.velocity)
         pts = self._local_points()
-        assoc = t._search_projection(T_pred, fl, ur, pts, self.mp.desc[pts],
+        # the motion-model search needs only the points the last frame matched (as ORB-SLAM's
+        # TrackWithMotionModel); the local-map search below looks at all of them
+        first = self.last_pts if self.last_pts is not None and self.last_pts.size >= 50 else pts
+        assoc = t._search_projection(T_pred, fl, ur, first, self.mp.desc[first],
                                      self.p.motion_radius)
         T, inl, assoc = t._pose_from_assoc(T_pred, fl, ur, assoc)
         if inl.size < 15:
@@ -149,12 +153,13 @@ class Localizer:
             res = self._relocalize(fl, ur)
             state = RELOCALIZED if res is not None else LOST
         if res is None:
-            self.T_last, self.velocity = None, np.eye(4)
+            self.T_last, self.velocity, self.last_pts = None, np.eye(4), None
             return dict(state=LOST, pose=None, inliers=0, time_s=time.perf_counter() - t0)
         T, inl, assoc = res
         self.velocity = (rigid(inv_pose(self.T_last) @ T) if state == TRACKING
                          else np.eye(4))
         self.T_last = T
+        self.last_pts = assoc[inl]
         self._set_ref(assoc)
         return dict(state=state, pose=T, inliers=int(inl.size), time_s=time.perf_counter() - t0)
 
