@@ -72,7 +72,13 @@ def test_no_loop_in_a_hall_of_identical_bays(tmp_path):
     eager = dict(min_age_s=2.0, min_kf_gap=5)  # give the detector every chance
     s = run_map(seq, tmp_path / "a", TrackerParams(loop=LoopParams(**eager)), progress=False)
     assert s["loops"] == 0
+    # the control pair: one feature set (no low-threshold pass for bare frames, which changes
+    # the corners of this small world's frames), guarded then unguarded
+    s = run_map(seq, tmp_path / "b", TrackerParams(fast_threshold_min=0,
+                                                   loop=LoopParams(**eager)), progress=False)
+    assert s["loops"] == 0
     unguarded = LoopParams(**eager, consistency=1, drift_m=100.0, drift_per_m=1.0)
-    s = run_map(seq, tmp_path / "b", TrackerParams(loop=unguarded), progress=False)
-    loops = json.loads((tmp_path / "b" / "stats.json").read_text())["loops"]
+    s = run_map(seq, tmp_path / "c", TrackerParams(fast_threshold_min=0, loop=unguarded),
+                progress=False)
+    loops = json.loads((tmp_path / "c" / "stats.json").read_text())["loops"]
     assert len(loops) >= 1 and max(_gt_error(seq, lp)[0] for lp in loops) > 1.0

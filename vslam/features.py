@@ -45,6 +45,9 @@ class ORBParams:
     cell: int = 32  # grid cell size, pixels
     oversample: float = 2.0  # corners detected per corner kept (the grid picks among them)
     fast_threshold_high: int = 0  # > 0: try this threshold first, the low one only if too few
+    fast_threshold_min: int = 0  # > 0: a bare frame (under min_corners corners) is searched again
+    min_corners: int = 400  # ... at this lower threshold (faint texture: a grey cabinet, tiles);
+    # corners per 640×480 image, scaled with the image area
 
 
 class ORBExtractor:
@@ -60,6 +63,12 @@ class ORBExtractor:
                                            scaleFactor=p.scale_factor, nlevels=p.n_levels,
                                            fastThreshold=p.fast_threshold_high, edgeThreshold=19,
                                            patchSize=31)
+        self.orb_min = None
+        if p.fast_threshold_min > 0:
+            self.orb_min = cv2.ORB_create(nfeatures=int(p.n_features * p.oversample),
+                                          scaleFactor=p.scale_factor, nlevels=p.n_levels,
+                                          fastThreshold=p.fast_threshold_min, edgeThreshold=19,
+                                          patchSize=31)
         self.scales = (p.scale_factor ** np.arange(p.n_levels)).astype(np.float32)
         self.sigma2 = self.scales ** 2  # measurement variance per level (pixels²)
 
@@ -68,6 +77,8 @@ class ORBExtractor:
         kps = self.orb_high.detect(gray, None) if self.orb_high is not None else ()
         if len(kps) < p.n_features * min(p.oversample, 1.5):
             kps = self.orb.detect(gray, None)
+        if self.orb_min is not None and len(kps) < p.min_corners * gray.size / (640 * 480):
+            kps = self.orb_min.detect(gray, None)
         if not kps:
             return Features.empty()
         xy = cv2.KeyPoint_convert(kps)

@@ -52,6 +52,7 @@ class TrackerParams:
     n_features: int = 2000
     fast_threshold: int = 7  # low: the grid keeps each cell's strongest corners anyway
     fast_threshold_high: int = 0
+    fast_threshold_min: int = 4  # bare frames (under 400 corners per 640×480 at fast_threshold)
     oversample: float = 2.0
     th_depth_baselines: float = 40.0  # "close" points: depth below this many baselines
     motion_radius: float = 15.0  # frame-to-frame search radius, pixels at level 0
@@ -63,6 +64,9 @@ class TrackerParams:
     ba_window: int = 7  # keyframes optimised in local BA (their other observers are held fixed)
     ba_fixed: int = 10  # at most this many fixed observer keyframes
     max_new_points: int = 800
+    min_new_points: int = 100  # fewer close ones: the nearest far ones make up this many ...
+    min_kf_points: int = 600  # ... or, for a keyframe tracking under a third of this many
+    # points, enough to see this many (scaled down for images under 640×480)
     keyframe_max_gap_s: float = 1.0
     loop_closing: bool = True
     loop: object = None  # LoopParams (None = defaults)
@@ -76,7 +80,8 @@ class Tracker:
         self.cam = camera
         self.p = params or TrackerParams()
         orb = ORBParams(n_features=self.p.n_features, fast_threshold=self.p.fast_threshold,
-                        oversample=self.p.oversample, fast_threshold_high=self.p.fast_threshold_high)
+                        oversample=self.p.oversample, fast_threshold_high=self.p.fast_threshold_high,
+                        fast_threshold_min=self.p.fast_threshold_min)
         self.extract = ORBExtractor(orb)
         self._extract_right = ORBExtractor(orb)  # its own OpenCV object: runs in a thread
         self._pool = ThreadPoolExecutor(1)  # OpenCV releases the GIL: right image alongside
@@ -119,7 +124,13 @@ class Tracker:
         cand = cand[np.argsort(depth[cand])]
         if not all_close:
             n_close = int(close.sum())
-            cand = cand[:max(n_close, 100)]
+            # a keyframe starved of map points (a corridor: bare walls near, texture far)
+            # takes far stereo points until it sees min_kf_points (fewer in a small image);
+            # ORB-SLAM fills to 100 whatever the frame
+            want = self.p.min_kf_points * min(1.0, self.cam.width * self.cam.height / (640 * 480))
+            starved = seen.size < want / 3
+            fill = int(want) - int(seen.size) if starved else 0
+            cand = cand[:max(n_close, self.p.min_new_points, fill)]
         cand = cand[:self.p.max_new_points]
         if cand.size:
             uv = fl.xy[cand].astype(np.float64)

@@ -55,11 +55,11 @@ objects:
   - {type: picture, wall: north, along: 10.5, z: 1.1, size: [0.7, 0.9], material: pic_e}
   - {type: picture, wall: north, along: 15.6, z: 1.2, size: [1.1, 0.6], material: pic_f}
   - {type: picture, wall: south, along: 19.6, z: 1.3, size: [0.5, 0.7], material: notice}
-  # the side walls where the camera looks half-way through a U-turn
-  - {type: picture, wall: south, along: 21.0, z: 1.2, size: [0.7, 0.9], material: pic_g}
-  - {type: picture, wall: north, along: 21.1, z: 1.3, size: [0.9, 0.6], material: pic_h}
-  - {type: picture, wall: south, along: 0.9, z: 1.25, size: [0.8, 0.6], material: pic_i}
-  - {type: picture, wall: north, along: 1.0, z: 1.15, size: [0.6, 0.8], material: notice_b}
+  # low posters on the side walls where the camera (0.55 m up) looks half-way through a U-turn
+  - {type: picture, wall: south, along: 20.3, z: 0.3, size: [1.2, 0.8], material: pic_g}
+  - {type: picture, wall: north, along: 0.5, z: 0.3, size: [1.2, 0.8], material: pic_h}
+  - {type: picture, wall: south, along: 0.5, z: 0.3, size: [1.2, 0.8], material: pic_i}
+  - {type: picture, wall: north, along: 20.3, z: 0.3, size: [1.2, 0.8], material: notice_b}
   - {type: box, at: [11.0, 0.2], size: [1.4, 0.4, 0.45], material: bench, movable: true, move: 0.1}
   - {type: box, at: [16.0, 2.8], size: [1.4, 0.4, 0.45], material: bench, movable: true, move: 0.1}
   - {type: box, at: [6.8, 2.82], size: [0.35, 0.35, 0.6], material: bin, movable: true, move: 0.08}
