@@ -65,8 +65,10 @@ class TrackerParams:
     ba_fixed: int = 10  # at most this many fixed observer keyframes
     max_new_points: int = 800
     min_new_points: int = 100  # fewer close ones: the nearest far ones make up this many ...
-    min_kf_points: int = 600  # ... or, for a keyframe tracking under a third of this many
-    # points, enough to see this many (scaled down for images under 640×480)
+    min_kf_points: int = 0  # > 0: a keyframe tracking under a third of this many
+    # points takes far stereo points until it sees this many (scaled down for images under
+    # 640×480). Off by default: 600 cut one corridor lap's drift 1.46 -> 0.20 m but raised
+    # KITTI seq1_51's ATE 0.095 -> 0.119 m and the living room's 3-lap drift 0.17 -> 0.38 m
     keyframe_max_gap_s: float = 1.0
     loop_closing: bool = True
     loop: object = None  # LoopParams (None = defaults)
