@@ -4,8 +4,9 @@
 Side by side in one run: the straight port (scipy ``spsolve``, the reference ~4.5 s/frame), the
 exact mode (one SuperLU factorisation, minimum-degree ordering on A+Aᵀ, no pivoting) and the
 default fast mode (block Gauss–Seidel between holes and known pixels with an exact LU of the hole
-block, cheap Jacobi sweeps of the known pixels between hole solves, proven max error 0.5 mm). Reports seconds per frame, the speed-up ratio and the max
-absolute difference to the NYU toolbox output (Octave).
+block, cheap Jacobi sweeps of the known pixels between hole solves, proven max error 0.5 mm).
+Reports seconds per frame, the speed-up ratio and the max absolute difference to the NYU toolbox
+output (Octave).
 Targets (issue: dense depth): default ≤ 0.3 s/frame (≥ 15× spsolve) within 1 mm; an exact mode
 within 1e-5 m.
 """

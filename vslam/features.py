@@ -54,21 +54,15 @@ class ORBExtractor:
     def __init__(self, p: ORBParams | None = None):
         self.p = p or ORBParams()
         p = self.p
-        self.orb = cv2.ORB_create(nfeatures=int(p.n_features * p.oversample),
+
+        def orb(threshold):  # one OpenCV ORB per FAST threshold, otherwise alike
+            return cv2.ORB_create(nfeatures=int(p.n_features * p.oversample),
                                   scaleFactor=p.scale_factor, nlevels=p.n_levels,
-                                  fastThreshold=p.fast_threshold, edgeThreshold=19, patchSize=31)
-        self.orb_high = None
-        if p.fast_threshold_high > 0:
-            self.orb_high = cv2.ORB_create(nfeatures=int(p.n_features * p.oversample),
-                                           scaleFactor=p.scale_factor, nlevels=p.n_levels,
-                                           fastThreshold=p.fast_threshold_high, edgeThreshold=19,
-                                           patchSize=31)
-        self.orb_min = None
-        if p.fast_threshold_min > 0:
-            self.orb_min = cv2.ORB_create(nfeatures=int(p.n_features * p.oversample),
-                                          scaleFactor=p.scale_factor, nlevels=p.n_levels,
-                                          fastThreshold=p.fast_threshold_min, edgeThreshold=19,
-                                          patchSize=31)
+                                  fastThreshold=threshold, edgeThreshold=19, patchSize=31)
+
+        self.orb = orb(p.fast_threshold)
+        self.orb_high = orb(p.fast_threshold_high) if p.fast_threshold_high > 0 else None
+        self.orb_min = orb(p.fast_threshold_min) if p.fast_threshold_min > 0 else None
         self.scales = (p.scale_factor ** np.arange(p.n_levels)).astype(np.float32)
         self.sigma2 = self.scales ** 2  # measurement variance per level (pixels²)
 

@@ -34,16 +34,6 @@ def rgb_to_gray(rgb: np.ndarray) -> np.ndarray:
     return w[0] * img[..., 0] + w[1] * img[..., 1] + w[2] * img[..., 2]
 
 
-def _shift(a: np.ndarray, di: int, dj: int, fill=0.0):
-    """b[i, j] = a[i + di, j + dj] where inside, ``fill`` outside."""
-    H, W = a.shape
-    b = np.full_like(a, fill)
-    i0, i1 = max(0, -di), min(H, H - di)
-    j0, j1 = max(0, -dj), min(W, W - dj)
-    b[i0:i1, j0:j1] = a[i0 + di:i1 + di, j0 + dj:j1 + dj]
-    return b
-
-
 def _window_weights(g: np.ndarray, gn: np.ndarray, valid: np.ndarray | None):
     """The toolbox's rule for one set of pixels: ``g`` (m,) centre values, ``gn`` (K, m) their
     neighbours, ``valid`` (K, m) which neighbours exist (None: all)."""
