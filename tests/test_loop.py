@@ -39,9 +39,9 @@ def _gt_error(seq, loop):
 def test_loop_closed_on_the_second_lap(two_laps, tmp_path):
     """Two laps of the living room (the second 0.5 m to the side, other light, moved chairs):
     loops are found on lap 2 against lap 1, none is false (each measured relative pose within
-    0.3 m and 5° of ground truth — bench_loops' definition; the worst measured here is 0.20 m /
-    3.3°, at 320×240 and 10 cm per frame), and the trajectory's ATE after closing is well below
-    the no-loop drift (0.135 m measured on this sequence without loop closing; 0.074 m with).
+    0.3 m and 5° of ground truth — bench_loops' definition; the worst measured here is 0.06 m /
+    1.2°, at 320×240 and 10 cm per frame), and the trajectory's ATE after closing is well below
+    the no-loop drift (0.135 m measured on this sequence without loop closing; 0.068 m with).
     Results do not depend on thread timing (background work is joined at keyframes)."""
     from vslam.slam import run_map
     seq = open_sequence(two_laps)
@@ -58,8 +58,9 @@ def test_loop_closed_on_the_second_lap(two_laps, tmp_path):
 
 def test_no_loop_in_a_hall_of_identical_bays(tmp_path):
     """Four identical bays driven one way: every loop would be false. With the defaults none is
-    accepted; with consistency and the drift test switched off the same run does close a
-    (false, one bay off) loop — so the world really tempts, and the guards are what stop it."""
+    accepted; with consistency and the drift test switched off (and a map built so that the
+    candidate reaches verification) the run does close a false loop, one bay off — so the world
+    really tempts, and the guards are what stop it."""
     from vslam.loop import LoopParams
     from vslam.slam import run_map
     from vslam.synth import SynthOptions, render_sequence
@@ -72,13 +73,15 @@ def test_no_loop_in_a_hall_of_identical_bays(tmp_path):
     eager = dict(min_age_s=2.0, min_kf_gap=5)  # give the detector every chance
     s = run_map(seq, tmp_path / "a", TrackerParams(loop=LoopParams(**eager)), progress=False)
     assert s["loops"] == 0
-    # the control pair: one feature set (no low-threshold pass for bare frames, which changes
-    # the corners of this small world's frames), guarded then unguarded
-    s = run_map(seq, tmp_path / "b", TrackerParams(fast_threshold_min=0,
-                                                   loop=LoopParams(**eager)), progress=False)
-    assert s["loops"] == 0
-    unguarded = LoopParams(**eager, consistency=1, drift_m=100.0, drift_per_m=1.0)
-    s = run_map(seq, tmp_path / "c", TrackerParams(fast_threshold_min=0, loop=unguarded),
+    # the control pair: one map-building recipe that lets the false loop through to
+    # verification (no low-threshold pass for bare frames, no two-view points, the loose
+    # stereo ratio of earlier versions, and looser geometric checks), guarded then unguarded
+    pinned = dict(fast_threshold_min=0, triangulate=False, stereo_ratio=1.0)
+    loose = dict(eager, min_matches=20, min_inliers=30, min_cells=4)
+    s = run_map(seq, tmp_path / "b", TrackerParams(**pinned, loop=LoopParams(**loose)),
                 progress=False)
+    assert s["loops"] == 0
+    unguarded = LoopParams(**loose, consistency=1, drift_m=100.0, drift_per_m=1.0)
+    s = run_map(seq, tmp_path / "c", TrackerParams(**pinned, loop=unguarded), progress=False)
     loops = json.loads((tmp_path / "c" / "stats.json").read_text())["loops"]
     assert len(loops) >= 1 and max(_gt_error(seq, lp)[0] for lp in loops) > 1.0

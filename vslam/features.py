@@ -99,7 +99,7 @@ class ORBExtractor:
 
 def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_img: np.ndarray,
                  bf: float, scales: np.ndarray, max_dist: int = 64, min_depth: float = 0.1,
-                 max_cands: int = 48, ratio: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+                 max_cands: int = 48, ratio: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
     """Right-image x (``ur``) and depth for each left feature; -1 and 0 where unmatched."""
     n = len(left)
     ur = np.full(n, -1.0, np.float32)
@@ -162,8 +162,10 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
     d1, d2, d3 = sad[r, kb - 1], sad[r, kb], sad[r, kb + 1]
     den = 2.0 * (d1 + d3 - 2.0 * d2)
     delta = np.where(den > 0, (d1 - d3) / np.where(den > 0, den, 1), 0.0)
-    x_right = xr + (kb - L) + delta
-    dsp = left.xy[good, 0] - x_right
+    # the window was centred on the rounded left x: the disparity is from there, and the
+    # right x follows the left keypoint's sub-pixel position
+    dsp = xi - (xr + (kb - L) + delta)
+    x_right = left.xy[good, 0] - dsp
     valid = interior & (np.abs(delta) <= 1) & (dsp > 0.01) & (dsp < max_disp)
     # photometric outliers (ORB-SLAM's rule): SAD cost above 1.5 · 1.4 · median is dropped
     cost = sad[r, kbest]

@@ -16,6 +16,7 @@ from .features import ORBExtractor, ORBParams, hamming, stereo_match
 from .geometry import inv_pose, rigid
 from .map import KeyFrame, Map
 from .optimize import apply_ba, ba_problem, optimize_pose, solve_ba
+from .triangulate import TriangulationParams, triangulate_pair
 
 OK, LOST, INIT = "tracking", "lost", "initialised"
 
@@ -54,6 +55,8 @@ class TrackerParams:
     fast_threshold_high: int = 0
     fast_threshold_min: int = 4  # bare frames (under 400 corners per 640×480 at fast_threshold)
     oversample: float = 2.0
+    stereo_ratio: float = 0.8  # a stereo match must beat any other on its row by this ratio
+    # (repeated texture: 1.0 let book spines match their neighbours; lap-1 ATE 0.23 -> 0.10 m)
     th_depth_baselines: float = 40.0  # "close" points: depth below this many baselines
     motion_radius: float = 15.0  # frame-to-frame search radius, pixels at level 0
     local_radius: float = 4.0  # local-map search radius from the tracked pose, pixels at level 0
@@ -70,6 +73,8 @@ class TrackerParams:
     # 640×480). Off by default: 600 cut one corridor lap's drift 1.46 -> 0.20 m but raised
     # KITTI seq1_51's ATE 0.095 -> 0.119 m and the living room's 3-lap drift 0.17 -> 0.38 m
     keyframe_max_gap_s: float = 1.0
+    triangulate: bool = True  # also points from pairs of keyframes (far texture); False =
+    triangulation: object = None  # stereo points only. TriangulationParams (None = defaults)
     loop_closing: bool = True
     loop: object = None  # LoopParams (None = defaults)
     async_mapping: bool = False  # local BA in a background thread (on 2 cores: no faster, and not deterministic)
@@ -105,13 +110,15 @@ class Tracker:
         self.resets = 0
         self._tree = None  # k-d tree over the current frame's keypoints
         self.last_frame = None  # (features, point id per feature) of the last tracked frame
+        self.n_triangulated = 0  # map points made from two keyframes
 
     # -----------------------------------------------------------------------------------------
     def _frame_features(self, left, right, job=None):
         job = job or self._pool.submit(self._extract_right, right)
         fl = self.extract(left)
         fr = job.result()
-        ur, depth = stereo_match(fl, fr, left, right, self.cam.bf, self.extract.scales)
+        ur, depth = stereo_match(fl, fr, left, right, self.cam.bf, self.extract.scales,
+                                 ratio=self.p.stereo_ratio)
         return fl, ur, depth
 
     def _new_keyframe(self, frame_idx, ts, T_wc, fl, ur, depth, point_ids, all_close=False):
@@ -388,6 +395,8 @@ class Tracker:
         if self._ba is not None:
             self._ba_pending = kf
             return
+        if self.p.triangulate:
+            self._create_points(kf)
         mp = self.map
         kfs = mp.keyframes
         window_ids = sorted(kf.covisible, key=lambda k: -kf.covisible[k])[:self.p.ba_window - 1]
@@ -414,6 +423,30 @@ class Tracker:
         self._ba = (prob, job, kf.id)
         if job is None:
             self._finish_ba(solve_ba(prob, self.cam, self.inv_sigma2))
+
+    def _create_points(self, kf):
+        """Two-view points between the new keyframe and its best covisible ones, from the
+        features that neither has as a live map point (mostly far texture)."""
+        tp = self.p.triangulation or TriangulationParams()
+        mp = self.map
+        kfs = mp.keyframes
+        n_new = 0
+        for k in sorted(kf.covisible, key=lambda k: -kf.covisible[k])[:tp.neighbours]:
+            other = kfs[k]
+            free = [np.flatnonzero((f.point_ids < 0) | ~mp.alive[np.maximum(f.point_ids, 0)])
+                    for f in (kf, other)]
+            i1, i2, xyz = triangulate_pair(kf, other, self.cam, self.extract.scales, *free, tp)
+            if i1.size == 0:
+                continue
+            ids = mp.add_points(xyz, kf.desc[i1], kf.id)
+            kf.point_ids[i1] = ids
+            other.point_ids[i2] = ids
+            mp.n_obs[ids] = 2
+            kf.covisible[k] = kf.covisible.get(k, 0) + ids.size
+            other.covisible[kf.id] = other.covisible.get(kf.id, 0) + ids.size
+            n_new += ids.size
+        self.n_triangulated += n_new
+        return n_new
 
     def _poll_mapping(self, wait: bool = False):
         """Apply a finished background BA (and start the pending one)."""

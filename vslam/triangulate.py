@@ -1,0 +1,144 @@
+"""New map points from two keyframes (ORB-SLAM's CreateNewMapPoints, in the same spirit).
+
+Stereo alone gives reliable depth only for close points (under ~40 baselines). Texture further
+away — a corridor's far end, a road's horizon — stays out of the map, though it is what pins
+rotation. Two keyframes a metre apart triangulate it with a far wider baseline. For a pair of
+keyframes, features neither has as a map point are matched by descriptor under the epipolar
+constraint, triangulated (linear, then checked: in front of both cameras, small reprojection
+error in both, consistent pyramid scale, enough parallax), and returned as new points. Where a
+feature's own stereo pair has more parallax than the two views, its stereo depth is used.
+Everything is vectorised over the pair's candidate features.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .geometry import inv_pose
+
+CHI2_MONO = 5.991  # 95 % of chi² with 2 dof
+CHI2_STEREO = 7.815  # 3 dof
+
+
+@dataclass
+class TriangulationParams:
+    neighbours: int = 6  # best covisible keyframes paired with a new keyframe
+    max_hamming: int = 50  # ORB-SLAM's TH_LOW
+    ratio: float = 0.8  # best < ratio · second best on the epipolar band
+    min_parallax_deg: float = 1.0  # two-view rays at least this far apart (ORB-SLAM: ~1.15)
+    max_octave_gap: int = 2
+    candidates: int = 8  # nearest descriptors per feature searched for one on the epipolar band
+    stereo_fallback: bool = True  # too little two-view parallax: a feature's stereo depth
+
+
+def _skew(t):
+    return np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+
+
+def triangulate_pair(kf1, kf2, cam, scales: np.ndarray, free1: np.ndarray, free2: np.ndarray,
+                     p: TriangulationParams | None = None):
+    """Match features ``free1`` of ``kf1`` to ``free2`` of ``kf2`` and triangulate them.
+
+    Returns (i1, i2, xyz_world): feature indices in each keyframe and the new points."""
+    p = p or TriangulationParams()
+    none = (np.zeros(0, int), np.zeros(0, int), np.zeros((0, 3)))
+    if free1.size == 0 or free2.size == 0:
+        return none
+    T1, T2 = kf1.T_wc, kf2.T_wc
+    C1, C2 = T1[:3, 3], T2[:3, 3]
+    if np.linalg.norm(C2 - C1) < cam.baseline:  # no wider than the stereo pair: nothing gained
+        return none
+    K = cam.K
+    Kinv = np.linalg.inv(K)
+    T21 = inv_pose(T2) @ T1  # camera 1 -> camera 2
+    R21, t21 = T21[:3, :3], T21[:3, 3]
+    F = Kinv.T @ _skew(t21) @ R21 @ Kinv  # x2ᵀ F x1 = 0
+    x1 = kf1.xy[free1].astype(np.float64)
+    x2 = kf2.xy[free2].astype(np.float64)
+    h1 = np.c_[x1, np.ones(len(x1))]
+    h2 = np.c_[x2, np.ones(len(x2))]
+    lines = h1 @ F.T  # epipolar line in image 2 of each x1
+    lines /= np.linalg.norm(lines[:, :2], axis=1, keepdims=True) + 1e-12
+    # each feature's nearest descriptors in kf2 (in C), then the epipolar band and pyramid
+    # level among them: the best and second best on the band
+    k = min(p.candidates, len(free2))
+    hd, nb = cv2.batchDistance(kf1.desc[free1], kf2.desc[free2], cv2.CV_32S,
+                               normType=cv2.NORM_HAMMING, K=k)
+    nb = np.maximum(nb, 0)
+    epi = np.abs(np.einsum("ij,ikj->ik", lines, h2[nb]))
+    sig = scales[kf2.octave[free2]].astype(np.float64)
+    valid = epi < np.sqrt(3.84) * sig[nb]
+    valid &= np.abs(kf1.octave[free1][:, None] - kf2.octave[free2][nb]) <= p.max_octave_gap
+    hd = np.where(valid, hd, 1 << 20)
+    order = np.argsort(hd, axis=1, kind="stable")
+    rows = np.arange(len(free1))
+    best = hd[rows, order[:, 0]]
+    second = hd[rows, order[:, 1]] if k > 1 else np.full(len(rows), 1 << 20)
+    j = nb[rows, order[:, 0]]
+    keep = (best <= p.max_hamming) & (best < p.ratio * second)
+    a, b, best = rows[keep], j[keep], best[keep]
+    # one partner per feature of kf2: the closest descriptor
+    order = np.argsort(best, kind="stable")
+    _, first = np.unique(b[order], return_index=True)
+    a, b = a[order[first]], b[order[first]]
+    if a.size == 0:
+        return none
+    P1 = K @ inv_pose(T1)[:3]
+    P2 = K @ inv_pose(T2)[:3]
+    Xh = cv2.triangulatePoints(P1, P2, x1[a].T, x2[b].T)
+    w = Xh[3]
+    ok = np.abs(w) > 1e-12
+    X = (Xh[:3] / np.where(ok, w, 1.0)).T
+    # parallax: the two rays against each feature's own stereo parallax
+    r1 = (h1[a] @ Kinv.T) @ T1[:3, :3].T
+    r2 = (h2[b] @ Kinv.T) @ T2[:3, :3].T
+    cos_rays = np.sum(r1 * r2, 1) / (np.linalg.norm(r1, axis=1) * np.linalg.norm(r2, axis=1))
+    i1, i2 = free1[a], free2[b]
+    d1, d2 = kf1.depth[i1].astype(np.float64), kf2.depth[i2].astype(np.float64)
+    cos_st1 = np.where(d1 > 0, np.cos(2 * np.arctan2(cam.baseline / 2, np.maximum(d1, 1e-9))), 2.0)
+    cos_st2 = np.where(d2 > 0, np.cos(2 * np.arctan2(cam.baseline / 2, np.maximum(d2, 1e-9))), 2.0)
+    cos_st = np.minimum(cos_st1, cos_st2)
+    tri = ok & (cos_rays < cos_st) & (cos_rays > 0) & (cos_rays < np.cos(np.radians(p.min_parallax_deg)))
+    use1 = ~tri & (d1 > 0) & (cos_st1 < cos_st2) & p.stereo_fallback
+    use2 = ~tri & ~use1 & (d2 > 0) & p.stereo_fallback
+    if use1.any():
+        X[use1] = _unproject(kf1, i1[use1], cam)
+    if use2.any():
+        X[use2] = _unproject(kf2, i2[use2], cam)
+    good = tri | use1 | use2
+    good &= _reprojects(kf1, i1, X, cam, scales) & _reprojects(kf2, i2, X, cam, scales)
+    # scale consistency: distance ratio against the pyramid levels' ratio
+    dist1 = np.linalg.norm(X - C1, axis=1)
+    dist2 = np.linalg.norm(X - C2, axis=1)
+    ratio_dist = dist2 / np.maximum(dist1, 1e-9)
+    ratio_oct = scales[kf1.octave[i1]] / scales[kf2.octave[i2]]
+    factor = 1.5 * float(scales[1] if len(scales) > 1 else 1.2)
+    good &= (ratio_dist * factor >= ratio_oct) & (ratio_dist <= ratio_oct * factor)
+    good &= (dist1 > 0) & np.isfinite(X).all(1)
+    return i1[good], i2[good], X[good]
+
+
+def _unproject(kf, idx, cam):
+    uv = kf.xy[idx].astype(np.float64)
+    z = kf.depth[idx].astype(np.float64)
+    Pc = np.stack([(uv[:, 0] - cam.cx) / cam.fx * z, (uv[:, 1] - cam.cy) / cam.fy * z, z], 1)
+    return Pc @ kf.T_wc[:3, :3].T + kf.T_wc[:3, 3]
+
+
+def _reprojects(kf, idx, X, cam, scales):
+    """In front of the camera and within the 95 % chi² bound of its level (stereo where the
+    feature has a right-image match)."""
+    T_cw = inv_pose(kf.T_wc)
+    Pc = X @ T_cw[:3, :3].T + T_cw[:3, 3]
+    z = Pc[:, 2]
+    zs = np.where(z > 1e-6, z, 1.0)
+    u = cam.fx * Pc[:, 0] / zs + cam.cx
+    v = cam.fy * Pc[:, 1] / zs + cam.cy
+    s2 = scales[kf.octave[idx]].astype(np.float64) ** 2
+    e2 = (u - kf.xy[idx, 0]) ** 2 + (v - kf.xy[idx, 1]) ** 2
+    ur = kf.ur[idx].astype(np.float64)
+    st = ur >= 0
+    e2s = e2 + (u - cam.bf / zs - ur) ** 2
+    return (z > 1e-6) & np.where(st, e2s < CHI2_STEREO * s2, e2 < CHI2_MONO * s2)
