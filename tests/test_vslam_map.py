@@ -64,6 +64,34 @@ def test_stereo_matching_against_rendered_depth(stretch):
     assert np.median(e) < 0.5 and (e > 2).mean() < 0.1  # sub-pixel, few gross errors
 
 
+def test_stereo_matching_refuses_repeated_texture():
+    """Book spines: stripes repeating every 24 px, the right image 8 px over. A match must beat
+    every other candidate on its row by the ratio; without that (ratio 1), a third of the
+    matches land a period off."""
+    import cv2
+    rng = np.random.default_rng(0)
+    H, W, period, d = 240, 320, 24, 8
+    spine = rng.uniform(40, 220, period)
+    base = np.tile(spine[np.arange(W + 40) % period], (H, 1)).astype(np.float32)
+    base += rng.normal(0, 2, base.shape)
+    for y in range(30, H, 60):  # shelf boards
+        base[y:y + 6] = rng.uniform(60, 120)
+    base = cv2.GaussianBlur(base, (3, 3), 0.8)
+    left = np.clip(base[:, 20:20 + W], 0, 255).astype(np.uint8)
+    right = np.clip(base[:, 20 + d:20 + d + W], 0, 255).astype(np.uint8)
+    ex = ORBExtractor(ORBParams(n_features=1000, fast_threshold=7))
+    L, R = ex(left), ex(right)
+
+    def gross(ratio):
+        ur, _ = stereo_match(L, R, left, right, 100.0, ex.scales, ratio=ratio)
+        m = ur >= 0
+        return m.sum(), (np.abs(L.xy[m, 0] - ur[m] - d) > 2).mean()
+
+    n, bad = gross(0.8)  # the default
+    assert n > 100 and bad < 0.02
+    assert gross(1.0)[1] > 0.15
+
+
 def _scene(rng, n=400):
     from vslam.camera import StereoCamera
     cam = StereoCamera(400, 400, 320, 240, 640, 480, baseline=0.12)
