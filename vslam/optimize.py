@@ -150,8 +150,11 @@ class BAResult:
     outliers: np.ndarray  # indices into the problem's observation arrays
 
 
-def ba_problem(kfs, fixed_ids: set, mp, points: np.ndarray | None = None) -> BAProblem | None:
-    """Observations of ``points`` (default: every live point the keyframes see) in ``kfs``."""
+def ba_problem(kfs, fixed_ids: set, mp, points: np.ndarray | None = None,
+               min_disparity: float = 0.0) -> BAProblem | None:
+    """Observations of ``points`` (default: every live point the keyframes see) in ``kfs``.
+    An observation whose stereo disparity is under ``min_disparity`` pixels counts as
+    monocular (its right-image x is dropped)."""
     use = np.zeros(mp.n_points, bool)
     if points is None:
         for kf in kfs:
@@ -179,7 +182,8 @@ def ba_problem(kfs, fixed_ids: set, mp, points: np.ndarray | None = None) -> BAP
         feat=cat([j for _, j in parts]), pid=pid,
         u=cat([kf.xy[j, 0] for kf, j in parts]).astype(np.float64),
         v=cat([kf.xy[j, 1] for kf, j in parts]).astype(np.float64),
-        ur=cat([kf.ur[j] for kf, j in parts]).astype(np.float64),
+        ur=cat([np.where(kf.xy[j, 0] - kf.ur[j] >= min_disparity, kf.ur[j], -1.0)
+                for kf, j in parts]).astype(np.float64),
         level=cat([kf.octave[j] for kf, j in parts]))
 
 
