@@ -149,6 +149,26 @@ def test_local_bundle_adjustment_converges_to_truth():
     assert pts_after < 0.5 * pts_before
 
 
+def test_far_observations_become_monocular_factors():
+    """``min_disparity``: an observation under it keeps only its left-image position."""
+    from vslam.map import KeyFrame, Map
+    from vslam.optimize import ba_problem
+    rng = np.random.default_rng(2)
+    cam, Pw = _scene(rng, 200)
+    mp = Map()
+    ids = mp.add_points(Pw, np.zeros((len(Pw), 32), np.uint8), 0)
+    uv, ur = _observe(cam, np.eye(4), Pw, rng, noise=0.0)
+    kf = KeyFrame(0, 0, 0.0, np.eye(4), uv.astype(np.float32), np.zeros(len(Pw), np.int32),
+                  np.zeros((len(Pw), 32), np.uint8), ur.astype(np.float32),
+                  np.ones(len(Pw), np.float32), ids.copy())
+    mp.add_keyframe(kf)
+    prob = ba_problem([kf], {0}, mp, min_disparity=10.0)
+    disp = cam.bf / Pw[prob.pid, 2]  # 5-24 px: points 2-9 m away, 48 px·m
+    st = ur[prob.pid] >= 0  # (a right x left of the image reads as no stereo match)
+    assert ((prob.ur[st] < 0) == (disp[st] < 10.0)).all() and 0.2 < (prob.ur[st] < 0).mean() < 0.8
+    assert ((ba_problem([kf], {0}, mp).ur >= 0) == st).all()
+
+
 def test_maps_a_rendered_stretch(stretch, tmp_path):
     """The whole command on 100 frames (about 4 m with a turn): it keeps tracking, writes every
     output, and the trajectory's ATE stays under 1.5 % of the path length. Why that bound:
