@@ -39,9 +39,9 @@ def _gt_error(seq, loop):
 def test_loop_closed_on_the_second_lap(two_laps, tmp_path):
     """Two laps of the living room (the second 0.5 m to the side, other light, moved chairs):
     loops are found on lap 2 against lap 1, none is false (each measured relative pose within
-    0.3 m and 5° of ground truth — bench_loops' definition; the worst measured here is 0.06 m /
-    1.2°, at 320×240 and 10 cm per frame), and the trajectory's ATE after closing is well below
-    the no-loop drift (0.135 m measured on this sequence without loop closing; 0.068 m with).
+    0.3 m and 5° of ground truth — bench_loops' definition; the worst measured here is 0.12 m /
+    2.6°, at 320×240 and 10 cm per frame), and the trajectory's ATE after closing is well below
+    the no-loop drift (0.200 m measured on this sequence without loop closing; 0.075 m with).
     Results do not depend on thread timing (background work is joined at keyframes)."""
     from vslam.slam import run_map
     seq = open_sequence(two_laps)

@@ -157,16 +157,52 @@ def test_far_observations_become_monocular_factors():
     cam, Pw = _scene(rng, 200)
     mp = Map()
     ids = mp.add_points(Pw, np.zeros((len(Pw), 32), np.uint8), 0)
-    uv, ur = _observe(cam, np.eye(4), Pw, rng, noise=0.0)
-    kf = KeyFrame(0, 0, 0.0, np.eye(4), uv.astype(np.float32), np.zeros(len(Pw), np.int32),
-                  np.zeros((len(Pw), 32), np.uint8), ur.astype(np.float32),
-                  np.ones(len(Pw), np.float32), ids.copy())
-    mp.add_keyframe(kf)
-    prob = ba_problem([kf], {0}, mp, min_disparity=10.0)
-    disp = cam.bf / Pw[prob.pid, 2]  # 5-24 px: points 2-9 m away, 48 px·m
-    st = ur[prob.pid] >= 0  # (a right x left of the image reads as no stereo match)
-    assert ((prob.ur[st] < 0) == (disp[st] < 10.0)).all() and 0.2 < (prob.ur[st] < 0).mean() < 0.8
-    assert ((ba_problem([kf], {0}, mp).ur >= 0) == st).all()
+    kfs = []
+    for k in range(2):  # two keyframes 0.1 m apart see every point
+        T = make_pose(np.eye(3), [0.1 * k, 0, 0])
+        uv, ur = _observe(cam, T, Pw, rng, noise=0.0)
+        kfs.append(KeyFrame(k, k, float(k), T, uv.astype(np.float32),
+                            np.zeros(len(Pw), np.int32), np.zeros((len(Pw), 32), np.uint8),
+                            ur.astype(np.float32), np.ones(len(Pw), np.float32), ids.copy()))
+        mp.add_keyframe(kfs[-1])
+    prob = ba_problem(kfs, {0}, mp, min_disparity=10.0)
+    last = prob.kf == 1
+    disp = cam.bf / Pw[prob.pid[last], 2]  # 5-24 px: points 2-9 m away, 48 px·m
+    st = ur[prob.pid[last]] >= 0  # (a right x left of the image reads as no stereo match)
+    mono = prob.ur[last][st] < 0
+    assert (mono == (disp[st] < 10.0)).all() and 0.2 < mono.mean() < 0.8
+    assert ((ba_problem(kfs, {0}, mp).ur[last] >= 0) == st).all()
+
+
+def test_points_one_keyframe_sees_stay_out_of_ba_and_follow_it():
+    """A point only one keyframe of the window sees tells the poses nothing: it is left out
+    of the problem, and after the solve it moves with its keyframe."""
+    from vslam.map import KeyFrame, Map
+    from vslam.optimize import ba_problem, solve_ba, apply_ba
+    rng = np.random.default_rng(3)
+    cam, Pw = _scene(rng, 300)
+    mp = Map()
+    ids = mp.add_points(Pw, np.zeros((len(Pw), 32), np.uint8), 0)
+    truth = [make_pose(np.eye(3), [0.3 * k, 0, 0.1 * k]) for k in range(3)]
+    kfs = []
+    for k, T in enumerate(truth):
+        uv, ur = _observe(cam, T, Pw, rng, noise=0.3)
+        pid = ids.copy()
+        if k < 2:
+            pid[:50] = -1  # the first 50 points: only the last keyframe sees them
+        guess = T.copy()
+        guess[:3, 3] += [0.03, -0.02, 0.02] if k == 2 else 0
+        kfs.append(KeyFrame(k, k, float(k), guess, uv.astype(np.float32),
+                            np.zeros(len(Pw), np.int32), np.zeros((len(Pw), 32), np.uint8),
+                            ur.astype(np.float32), np.ones(len(Pw), np.float32), pid))
+        mp.add_keyframe(kfs[-1])
+    prob = ba_problem(kfs, {0, 1}, mp)
+    assert not np.isin(ids[:50], prob.points).any() and len(prob.points) == 250
+    assert (np.sort(prob.single_pid) == ids[:50]).all() and (prob.single_kf == 2).all()
+    rel = inv_pose(kfs[2].T_wc) @ np.c_[mp.xyz[ids[:50]], np.ones(50)].T  # in the camera
+    apply_ba(prob, solve_ba(prob, cam, np.ones(8)), mp, kfs)
+    assert np.linalg.norm(kfs[2].T_wc[:3, 3] - truth[2][:3, 3]) < 0.01
+    assert np.allclose(inv_pose(kfs[2].T_wc) @ np.c_[mp.xyz[ids[:50]], np.ones(50)].T, rel)
 
 
 def test_maps_a_rendered_stretch(stretch, tmp_path):

@@ -2,7 +2,7 @@
 adjustment with GTSAM stereo factors. The rest of the code speaks numpy."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -140,6 +140,10 @@ class BAProblem:
     v: np.ndarray
     ur: np.ndarray
     level: np.ndarray
+    # points seen by one keyframe of the problem only: left out (a lone observation has zero
+    # residual at the optimum and tells the poses nothing); they follow that keyframe
+    single_kf: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    single_pid: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
 
 
 @dataclass
@@ -154,7 +158,8 @@ def ba_problem(kfs, fixed_ids: set, mp, points: np.ndarray | None = None,
                min_disparity: float = 0.0) -> BAProblem | None:
     """Observations of ``points`` (default: every live point the keyframes see) in ``kfs``.
     An observation whose stereo disparity is under ``min_disparity`` pixels counts as
-    monocular (its right-image x is dropped)."""
+    monocular (its right-image x is dropped). Points only one keyframe sees are left out of
+    the problem and listed with it (``single_*``): solving for them changes nothing else."""
     use = np.zeros(mp.n_points, bool)
     if points is None:
         for kf in kfs:
@@ -162,15 +167,21 @@ def ba_problem(kfs, fixed_ids: set, mp, points: np.ndarray | None = None,
     else:
         use[points] = True
     use &= mp.alive[:mp.n_points]
-    parts = []
-    for kf in kfs:
-        j = np.flatnonzero(kf.point_ids >= 0)
-        j = j[use[kf.point_ids[j]]]
-        if j.size:
-            parts.append((kf, j))
+    seen = [(kf, np.flatnonzero(kf.point_ids >= 0)) for kf in kfs]
+    seen = [(kf, j[use[kf.point_ids[j]]]) for kf, j in seen]
+    count = np.zeros(mp.n_points, np.int32)
+    for kf, j in seen:
+        count[kf.point_ids[j]] += 1
+    cat = np.concatenate
+    parts, single = [], []
+    for kf, j in seen:
+        lone = count[kf.point_ids[j]] < 2
+        if lone.any() and kf.id not in fixed_ids:
+            single.append((kf.id, kf.point_ids[j[lone]]))
+        if (~lone).any():
+            parts.append((kf, j[~lone]))
     if not parts:
         return None
-    cat = np.concatenate
     pid = cat([kf.point_ids[j] for kf, j in parts])
     pts = np.unique(pid)
     fixed = {kf.id for kf, _ in parts if kf.id in fixed_ids}
@@ -184,7 +195,9 @@ def ba_problem(kfs, fixed_ids: set, mp, points: np.ndarray | None = None,
         v=cat([kf.xy[j, 1] for kf, j in parts]).astype(np.float64),
         ur=cat([np.where(kf.xy[j, 0] - kf.ur[j] >= min_disparity, kf.ur[j], -1.0)
                 for kf, j in parts]).astype(np.float64),
-        level=cat([kf.octave[j] for kf, j in parts]))
+        level=cat([kf.octave[j] for kf, j in parts]),
+        single_kf=cat([np.full(p.size, k) for k, p in single]) if single else np.zeros(0, int),
+        single_pid=cat([p for _, p in single]) if single else np.zeros(0, int))
 
 
 def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
@@ -252,6 +265,11 @@ def apply_ba(prob: BAProblem, res: BAResult, mp, keyframes) -> int:
         keyframes[k].T_wc = T
     alive = mp.alive[res.points]
     mp.xyz[res.points[alive]] = res.xyz[alive]
+    for k, (T_old, T_new) in res.poses.items():  # lone points move with their keyframe
+        p = prob.single_pid[prob.single_kf == k]
+        if p.size:
+            D = T_new @ inv_pose(T_old)
+            mp.xyz[p] = mp.xyz[p] @ D[:3, :3].T + D[:3, 3]
     removed = 0
     for i in res.outliers.tolist():
         kf, j, p = keyframes[int(prob.kf[i])], int(prob.feat[i]), int(prob.pid[i])

@@ -57,11 +57,12 @@ class TrackerParams:
     oversample: float = 2.0
     stereo_ratio: float = 0.8  # a stereo match must beat any other on its row by this ratio
     # (repeated texture: 1.0 let book spines match their neighbours; lap-1 ATE 0.23 -> 0.10 m)
-    th_depth_baselines: float = 40.0
-    stereo_factor_baselines: float = 20.0  # local BA: observations further than this many
-    # baselines are monocular factors (a fraction of a pixel of disparity error is a large
-    # depth error there); 0 = stereo for all. Measured, lap ATE 0 -> 20: KITTI seq1_51
-    # 0.144 -> 0.046 m, corridor 0.67 -> 0.20, living room 0.044 -> 0.038, office 0.063 -> 0.105  # "close" points: depth below this many baselines
+    th_depth_baselines: float = 40.0  # "close" points: depth below this many baselines
+    stereo_factor_baselines: float = 40.0  # local BA: observations further than this many
+    # baselines are monocular factors: a fraction of a pixel of disparity error is a large
+    # depth error there; 0 = stereo for all. Lap ATE measured for 0 / 40 / 20: KITTI seq1_51
+    # 0.144 / 0.088 / 0.046 m, corridor 0.67 / 0.22 / 0.20, living room 0.044 / 0.043 / 0.038,
+    # office 0.063 / 0.129 / 0.105, 320×240 two laps with loops 0.098 / 0.075 / 0.130
     motion_radius: float = 15.0  # frame-to-frame search radius, pixels at level 0
     local_radius: float = 4.0  # local-map search radius from the tracked pose, pixels at level 0
     max_hamming: int = 80  # max Hamming distance of a projection match
