@@ -17,9 +17,7 @@ import cv2
 import numpy as np
 
 from .geometry import inv_pose
-
-CHI2_MONO = 5.991  # 95 % of chi² with 2 dof
-CHI2_STEREO = 7.815  # 3 dof
+from .optimize import CHI2_MONO, CHI2_STEREO, _hat, reprojection_chi2
 
 
 @dataclass
@@ -31,10 +29,6 @@ class TriangulationParams:
     max_octave_gap: int = 2
     candidates: int = 8  # nearest descriptors per feature searched for one on the epipolar band
     stereo_fallback: bool = True  # too little two-view parallax: a feature's stereo depth
-
-
-def _skew(t):
-    return np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
 
 
 def triangulate_pair(kf1, kf2, cam, scales: np.ndarray, free1: np.ndarray, free2: np.ndarray,
@@ -54,7 +48,7 @@ def triangulate_pair(kf1, kf2, cam, scales: np.ndarray, free1: np.ndarray, free2
     Kinv = np.linalg.inv(K)
     T21 = inv_pose(T2) @ T1  # camera 1 -> camera 2
     R21, t21 = T21[:3, :3], T21[:3, 3]
-    F = Kinv.T @ _skew(t21) @ R21 @ Kinv  # x2ᵀ F x1 = 0
+    F = Kinv.T @ _hat(t21) @ R21 @ Kinv  # x2ᵀ F x1 = 0
     x1 = kf1.xy[free1].astype(np.float64)
     x2 = kf2.xy[free2].astype(np.float64)
     h1 = np.c_[x1, np.ones(len(x1))]
@@ -121,24 +115,13 @@ def triangulate_pair(kf1, kf2, cam, scales: np.ndarray, free1: np.ndarray, free2
 
 
 def _unproject(kf, idx, cam):
-    uv = kf.xy[idx].astype(np.float64)
-    z = kf.depth[idx].astype(np.float64)
-    Pc = np.stack([(uv[:, 0] - cam.cx) / cam.fx * z, (uv[:, 1] - cam.cy) / cam.fy * z, z], 1)
-    return Pc @ kf.T_wc[:3, :3].T + kf.T_wc[:3, 3]
+    return cam.backproject(kf.xy[idx], kf.depth[idx]) @ kf.T_wc[:3, :3].T + kf.T_wc[:3, 3]
 
 
 def _reprojects(kf, idx, X, cam, scales):
     """In front of the camera and within the 95 % chi² bound of its level (stereo where the
     feature has a right-image match)."""
-    T_cw = inv_pose(kf.T_wc)
-    Pc = X @ T_cw[:3, :3].T + T_cw[:3, 3]
-    z = Pc[:, 2]
-    zs = np.where(z > 1e-6, z, 1.0)
-    u = cam.fx * Pc[:, 0] / zs + cam.cx
-    v = cam.fy * Pc[:, 1] / zs + cam.cy
-    s2 = scales[kf.octave[idx]].astype(np.float64) ** 2
-    e2 = (u - kf.xy[idx, 0]) ** 2 + (v - kf.xy[idx, 1]) ** 2
-    ur = kf.ur[idx].astype(np.float64)
-    st = ur >= 0
-    e2s = e2 + (u - cam.bf / zs - ur) ** 2
-    return (z > 1e-6) & np.where(st, e2s < CHI2_STEREO * s2, e2 < CHI2_MONO * s2)
+    inv_s2 = 1.0 / scales[kf.octave[idx]].astype(np.float64) ** 2
+    chi2, st = reprojection_chi2(inv_pose(kf.T_wc), X, kf.xy[idx].astype(np.float64),
+                                 kf.ur[idx].astype(np.float64), inv_s2, cam)
+    return chi2 < np.where(st, CHI2_STEREO, CHI2_MONO)
