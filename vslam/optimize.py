@@ -2,6 +2,7 @@
 adjustment with GTSAM stereo factors. The rest of the code speaks numpy."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -10,6 +11,7 @@ from .geometry import inv_pose, rigid
 
 CHI2_STEREO = 7.815  # 95 % of chi² with 3 degrees of freedom
 CHI2_MONO = 5.991  # 2 degrees of freedom
+_DAMP6 = 1e-9 * np.eye(6)
 
 
 def _hat(v):
@@ -21,22 +23,22 @@ def _hat(v):
 
 
 def se3_exp(xi: np.ndarray) -> np.ndarray:
-    """exp of a twist (ρ, φ) as a 4×4 matrix."""
-    rho, phi = xi[:3], xi[3:]
-    th = np.linalg.norm(phi)
-    K = _hat(phi)
-    if th < 1e-10:
-        R = np.eye(3) + K
-        V = np.eye(3) + 0.5 * K
-    else:
-        a = np.sin(th) / th
-        b = (1 - np.cos(th)) / th ** 2
-        c = (1 - a) / th ** 2
-        R = np.eye(3) + a * K + b * K @ K
-        V = np.eye(3) + b * K + c * K @ K
+    """exp of a twist (ρ, φ) as a 4×4 matrix (scalar arithmetic: it runs once per Gauss–Newton
+    step, where numpy's per-call cost on 3×3 arrays would dominate)."""
+    x, y, z = float(xi[3]), float(xi[4]), float(xi[5])
+    th = math.sqrt(x * x + y * y + z * z)
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
     T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = V @ rho
+    if th < 1e-10:
+        T[:3, :3] += K
+        T[:3, 3] = xi[:3] + 0.5 * (K @ xi[:3])
+        return T
+    a = math.sin(th) / th
+    b = (1.0 - math.cos(th)) / (th * th)
+    c = (1.0 - a) / (th * th)
+    K2 = K @ K
+    T[:3, :3] += a * K + b * K2
+    T[:3, 3] = xi[:3] + (b * K + c * K2) @ xi[:3]
     return T
 
 
@@ -79,7 +81,8 @@ def optimize_pose(T_wc: np.ndarray, pts_w: np.ndarray, uv: np.ndarray, ur: np.nd
         obs_r = np.where(smask, ur[m], 0.0)
         delta2 = thr[m]
         k = len(Pw)
-        A = np.empty((3, k, 6))
+        rows3 = has_r and bool(smask.any())  # no right-image row when nothing is stereo
+        A = np.empty((3 if rows3 else 2, k, 6))
         for _ in range(iters):
             P = Pw @ T_cw[:3, :3].T + T_cw[:3, 3]
             X, Y = P[:, 0], P[:, 1]
@@ -87,8 +90,11 @@ def optimize_pose(T_wc: np.ndarray, pts_w: np.ndarray, uv: np.ndarray, ur: np.nd
             xz, yz = X * iz, Y * iz
             pu = fx * xz + cx
             eu, ev = pu - ou, fy * yz + cy - ov
-            er = np.where(smask, pu - bf * iz - obs_r, 0.0)
-            chi2 = (eu * eu + ev * ev + er * er) * w
+            chi2 = eu * eu + ev * ev
+            if rows3:
+                er = np.where(smask, pu - bf * iz - obs_r, 0.0)
+                chi2 += er * er
+            chi2 *= w
             hub = np.where(chi2 <= delta2, 1.0, np.sqrt(delta2 / np.maximum(chi2, 1e-12))) * w
             sw = np.sqrt(hub)
             # whitened Jacobian rows (u, v, u_right) of a left perturbation exp(ξ)·T_cw,
@@ -99,19 +105,18 @@ def optimize_pose(T_wc: np.ndarray, pts_w: np.ndarray, uv: np.ndarray, ur: np.nd
             a1 = fy * iz * sw
             A[1, :, 0], A[1, :, 1], A[1, :, 2] = 0.0, a1, -a1 * yz
             A[1, :, 3], A[1, :, 4], A[1, :, 5] = -a1 * (P[:, 2] + Y * yz), a1 * X * yz, a1 * X
-            if has_r:
+            g = A[0].T @ (eu * sw) + A[1].T @ (ev * sw)
+            if rows3:
                 a2 = np.where(smask, a0, 0.0)
                 xr = xz - bf / fx * iz  # (X - baseline) / Z
                 A[2, :, 0], A[2, :, 1], A[2, :, 2] = a2, 0.0, -a2 * xr
                 A[2, :, 3], A[2, :, 4] = -a2 * Y * xr, a2 * (P[:, 2] + X * xr)
                 A[2, :, 5] = -a2 * Y
-            else:
-                A[2] = 0.0
+                g += A[2].T @ (er * sw)
             Af = A.reshape(-1, 6)
             H = Af.T @ Af
-            g = A[0].T @ (eu * sw) + A[1].T @ (ev * sw) + A[2].T @ (er * sw)
             try:
-                dx = -np.linalg.solve(H + 1e-9 * np.eye(6), g)
+                dx = -np.linalg.solve(H + _DAMP6, g)
             except np.linalg.LinAlgError:
                 break
             T_cw = se3_exp(dx) @ T_cw

@@ -20,6 +20,7 @@ import numpy as np
 from .errors import CalibrationError, SequenceError, VslamError
 from .geometry import inv_pose, rigid
 from .loop import grid_cells
+from .features import stereo_match
 from .optimize import optimize_pose
 from .tracking import pnp_from_descriptors
 
@@ -37,6 +38,8 @@ class RelocParams:
     local_keyframes: int = 12
     motion_radius: float = 15.0
     local_radius: float = 4.0
+    stereo_tracking: bool = False  # stereo mode: also match the right image while tracking
+    # (not only to relocalize)
 
 
 def same_camera(a, b, tol: float = 1e-3, stereo: bool = True) -> bool:
@@ -67,20 +70,46 @@ class Localizer:
         self.velocity = np.eye(4)
         self.ref_kf = None
         self.last_pts = None  # map points matched in the last localized frame
+        self._local_cache = {}  # reference keyframe -> its local map's point ids
+        self._pair = None  # (left, right) images of the frame until its stereo is matched
 
     def _features(self, left, right):
-        if self.mono or right is None:
-            fl = self.t.extract(left)
-            return fl, np.full(len(fl), -1.0, np.float32)
-        fl, ur, _ = self.t._frame_features(left, right)
-        return fl, ur
+        """Left features, and the right image's x per feature (-1: none) where this frame needs
+        stereo: always with ``stereo_tracking``, otherwise only once tracking has failed (see
+        :meth:`_stereo`)."""
+        self._pair = None if self.mono or right is None else (left, right)
+        if self._pair is not None and self.p.stereo_tracking:
+            fl, ur, _ = self.t._frame_features(left, right() if callable(right) else right)
+            self._pair = None
+            return fl, ur
+        fl = self.t.extract(left)
+        return fl, np.full(len(fl), -1.0, np.float32)
+
+    def _stereo(self, fl, ur):
+        """The right image's x per left feature, matched now if it was left for later."""
+        if self._pair is None or not len(fl):
+            return ur
+        left, right = self._pair
+        self._pair = None
+        right = right() if callable(right) else right
+        ur, _ = stereo_match(fl, self.t._extract_right(right), left, right, self.cam.bf,
+                             self.t.extract.scales, ratio=self.t.p.stereo_ratio)
+        return ur
 
     def _local_points(self):
-        kfs = self.mp.keyframes
-        ref = kfs[self.ref_kf]
-        ids = sorted(ref.covisible, key=lambda k: -ref.covisible[k])[:self.p.local_keyframes]
-        near = range(max(0, ref.id - 2), min(len(kfs), ref.id + 3))
-        return self.mp.points_of([kfs[i] for i in {ref.id, *ids, *near}])
+        """The points of the reference keyframe, its best covisible keyframes and its
+        neighbours in time (the map never changes here: kept per reference keyframe)."""
+        pts = self._local_cache.get(self.ref_kf)
+        if pts is None:
+            kfs = self.mp.keyframes
+            ref = kfs[self.ref_kf]
+            ids = sorted(ref.covisible, key=lambda k: -ref.covisible[k])[:self.p.local_keyframes]
+            near = range(max(0, ref.id - 2), min(len(kfs), ref.id + 3))
+            pts = self.mp.points_of([kfs[i] for i in {ref.id, *ids, *near}])
+            if len(self._local_cache) >= 16:
+                self._local_cache.pop(next(iter(self._local_cache)))
+            self._local_cache[self.ref_kf] = pts
+        return pts
 
     def _set_ref(self, assoc):
         pts = assoc[assoc >= 0]
@@ -142,6 +171,8 @@ class Localizer:
         return None
 
     def localize(self, left, right=None) -> dict:
+        """Localize one frame: ``left`` grey image; ``right`` the right grey image, or a
+        function returning it (read only if this frame needs stereo), or None (one camera)."""
         t0 = time.perf_counter()
         fl, ur = self._features(left, right)
         self.t._tree = None
@@ -150,6 +181,7 @@ class Localizer:
             res = self._track(fl, ur)
             state = TRACKING if res is not None else LOST
         if res is None and len(fl):
+            ur = self._stereo(fl, ur)
             res = self._relocalize(fl, ur)
             state = RELOCALIZED if res is not None else LOST
         if res is None:
@@ -198,8 +230,9 @@ def run_relocalize(map_path, seq, out, mono: bool = False, allow_other_camera: b
         bar = tqdm(total=n, desc="relocalize", unit="frame", mininterval=0.5, disable=None)
     rows, poses, stamps = [], [], []
     t_start = time.perf_counter()
-    for f in seq.prefetch(order, depth=False):
-        r = loc.localize(f.left_gray, None if mono else f.right_gray)
+    # the right image is read only for the frames that relocalize (or all, stereo_tracking)
+    for f in seq.prefetch(order, depth=False, right=False):
+        r = loc.localize(f.left_gray, None if mono else (lambda i=f.index: seq.right_gray(i)))
         rows.append(dict(frame=f.index, timestamp=f.timestamp, state=r["state"],
                          inliers=r["inliers"], time_ms=1000 * r["time_s"]))
         if r["pose"] is not None:

@@ -217,12 +217,14 @@ class Tracker:
         valid &= ~st | (np.abs(urp - ur[nbc]) <= r)
         if taken is not None:
             valid &= ~taken[nbc]
-        hd = np.where(valid, hamming(pt_desc[idx][:, None, :], fl.desc[nbc]), 999)
+        hd = np.full(valid.shape, 999, np.int32)
+        qi, ki = np.nonzero(valid)  # descriptor distances of the candidates in the window only
+        hd[qi, ki] = hamming(pt_desc[idx[qi]], fl.desc[nbc[qi, ki]])
         j = hd.argmin(1)
         rows = np.arange(len(idx))
         best = hd[rows, j]
-        bxy = fl.xy[nbc[rows, j]]
-        far = np.linalg.norm(fl.xy[nbc] - bxy[:, None, :], axis=2) > 3.0
+        dxy = fl.xy[nbc] - fl.xy[nbc[rows, j]][:, None, :]
+        far = (dxy ** 2).sum(2) > 9.0  # more than 3 px from the best
         second = np.where(far, hd, 999).min(1)
         keep = (best <= p.max_hamming) & (best < p.ratio * second)
         cand_kp = nbc[rows, j][keep]

@@ -159,13 +159,17 @@ class Sequence:
     def __getitem__(self, i: int) -> Frame:
         return self.frame(i)
 
-    def frame(self, i: int, depth: bool = True) -> Frame:
-        """Frame ``i``; ``depth=False`` skips reading the depth image."""
+    def _index(self, i: int) -> int:
         n = len(self)
         if not -n <= i < n:
             raise IndexError(f"frame {i} out of range (sequence has {n} frames)")
-        i %= n
-        frame = self._load(i, depth)
+        return i % n
+
+    def frame(self, i: int, depth: bool = True, right: bool = True) -> Frame:
+        """Frame ``i``; ``depth=False`` skips reading the depth image, ``right=False`` the right
+        image (see :meth:`right_gray` to read it later)."""
+        i = self._index(i)
+        frame = self._load(i, depth, right)
         frame.index, frame.timestamp = i, float(self.timestamps[i])
         if self._gt is not None:
             frame.pose = self._gt[i]
@@ -176,15 +180,28 @@ class Sequence:
         for i in range(len(self)):
             yield self[i]
 
-    def prefetch(self, indices, ahead: int = 3, depth: bool = True):
+    def right_gray(self, i: int) -> np.ndarray:
+        """The right image of frame ``i`` alone, grey (for a frame read with ``right=False``)."""
+        if not self.has_right:
+            raise SequenceError(f"{self.path}: no right images")
+        i = self._index(i)
+        img = self._read_right(i)
+        w, h = self.camera.width, self.camera.height
+        if img.shape[:2] != (h, w):
+            raise SequenceError(f"{self.path}: frame {i} right image is "
+                                f"{img.shape[1]}x{img.shape[0]}, camera is {w}x{h}")
+        return Frame._gray(img)
+
+    def prefetch(self, indices, ahead: int = 3, depth: bool = True, right: bool = True):
         """Frames at ``indices``, read ``ahead`` frames in advance by a background thread (image
-        decoding releases the GIL). ``depth=False`` skips depth images."""
+        decoding releases the GIL). ``depth=False`` skips depth images, ``right=False`` right
+        images."""
         from collections import deque
         from concurrent.futures import ThreadPoolExecutor
         indices = list(indices)
 
         def load(i):
-            return self.frame(i, depth)
+            return self.frame(i, depth, right)
         with ThreadPoolExecutor(1) as pool:
             queue = deque(pool.submit(load, i) for i in indices[:ahead])
             for k in range(len(indices)):
@@ -192,7 +209,10 @@ class Sequence:
                     queue.append(pool.submit(load, indices[k + ahead]))
                 yield queue.popleft().result()
 
-    def _load(self, i: int, depth: bool = True) -> Frame:  # pragma: no cover - abstract
+    def _load(self, i: int, depth: bool = True, right: bool = True) -> Frame:  # pragma: no cover
+        raise NotImplementedError
+
+    def _read_right(self, i: int) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
     @property
@@ -269,9 +289,15 @@ class ImagePairSequence(Sequence):
         d[~np.isfinite(d)] = 0
         return d
 
-    def _load(self, i, depth=True):
-        left = read_image(self.left_files[i], self.color)
-        right = read_image(self.right_files[i], self.color) if self.right_files else None
+    def _read_left(self, i):
+        return read_image(self.left_files[i], self.color)
+
+    def _read_right(self, i):
+        return read_image(self.right_files[i], self.color)
+
+    def _load(self, i, depth=True, right=True):
+        left = self._read_left(i)
+        right = self._read_right(i) if self.right_files and right else None
         depth = (self._read_depth(self.depth_files[i]) if self.depth_files and depth
                  else None)
         return Frame(i, 0.0, left, right, depth)
@@ -461,12 +487,11 @@ class EurocSequence(ImagePairSequence):
         # no interpolation across gaps in GT (EuRoC GT: 20-200 Hz)
         return poses_at(traj.timestamps, poses, ts, max_gap=0.11)
 
-    def _load(self, i, depth=True):
-        f = super()._load(i)
-        f.left = cv2.remap(f.left, *self._maps[0], cv2.INTER_LINEAR)
-        if f.right is not None:
-            f.right = cv2.remap(f.right, *self._maps[1], cv2.INTER_LINEAR)
-        return f
+    def _read_left(self, i):
+        return cv2.remap(super()._read_left(i), *self._maps[0], cv2.INTER_LINEAR)
+
+    def _read_right(self, i):
+        return cv2.remap(super()._read_right(i), *self._maps[1], cv2.INTER_LINEAR)
 
 
 # ---------------------------------------------------------------------------------------------
