@@ -49,6 +49,10 @@ def test_euroc_reader_rectifies():
     f = seq[30]
     dy = row_offsets(f.left, f.right)
     assert len(dy) > 100 and np.median(dy) < 1.0
+    # a frame read without its right image, the right image read on its own: the same pixels
+    g = seq.frame(30, depth=False, right=False)
+    assert g.right is None and np.array_equal(g.left, f.left)
+    assert np.array_equal(seq.right_gray(30), f.right_gray)
     # the raw images are not row-aligned (distortion, rotation between the cameras)
     raw_l = cv2.imread(str(seq.left_files[30]), cv2.IMREAD_GRAYSCALE)
     raw_r = cv2.imread(str(seq.right_files[30]), cv2.IMREAD_GRAYSCALE)
