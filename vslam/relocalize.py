@@ -128,9 +128,15 @@ class Localizer:
         T, inl, assoc = t._pose_from_assoc(T_pred, fl, ur, assoc)
         if inl.size < 15:
             return None
-        t._tree = None
-        assoc = t._search_projection(T, fl, ur, pts, self.mp.desc[pts], self.p.local_radius)
-        T, inl, assoc = t._pose_from_assoc(T, fl, ur, assoc)
+        # the local-map search from the refined pose: the points matched so far keep their
+        # features, the others look for one among the features still free
+        taken = np.zeros(len(fl), bool)
+        taken[inl] = True
+        rest = pts[~np.isin(pts, assoc[inl])]
+        more = t._search_projection(T, fl, ur, rest, self.mp.desc[rest], self.p.local_radius,
+                                    taken=taken)
+        more[inl] = assoc[inl]
+        T, inl, assoc = t._pose_from_assoc(T, fl, ur, more)
         if inl.size < self.p.min_inliers_track:
             return None
         return T, inl, assoc
