@@ -205,6 +205,44 @@ def test_points_one_keyframe_sees_stay_out_of_ba_and_follow_it():
     assert np.allclose(inv_pose(kfs[2].T_wc) @ np.c_[mp.xyz[ids[:50]], np.ones(50)].T, rel)
 
 
+def test_ba_turning_a_keyframe_far_is_solved_again_with_a_weak_prior():
+    """A local BA that turns a free keyframe further than ``max turn`` is solved again with a
+    weak prior on the free poses; against hundreds of observations the prior changes nothing
+    that matters: a keyframe tracked 5° off still comes back to the truth."""
+    from vslam.map import KeyFrame, Map
+    from vslam.optimize import ba_problem, solve_ba, _turned
+    rng = np.random.default_rng(4)
+    cam, Pw = _scene(rng, 300)
+    mp = Map()
+    ids = mp.add_points(Pw, np.zeros((len(Pw), 32), np.uint8), 0)
+    truth = [make_pose(np.eye(3), [0.3 * k, 0, 0.1 * k]) for k in range(3)]
+    kfs = []
+    for k, T in enumerate(truth):
+        uv, ur = _observe(cam, T, Pw, rng, noise=0.3)
+        guess = T.copy()
+        if k == 2:
+            guess[:3, :3] = Rotation.from_rotvec([0, np.radians(5), 0]).as_matrix()
+        kfs.append(KeyFrame(k, k, float(k), guess, uv.astype(np.float32),
+                            np.zeros(len(Pw), np.int32), np.zeros((len(Pw), 32), np.uint8),
+                            ur.astype(np.float32), np.ones(len(Pw), np.float32), ids.copy()))
+        mp.add_keyframe(kfs[-1])
+    results = {}
+    for name, prior in (("plain", None), ("held", (1.0, 0.1, 2.0))):
+        prob = ba_problem(kfs, {0, 1}, mp)
+        res = solve_ba(prob, cam, np.ones(8), iterations=20, pose_prior=prior)
+        results[name] = (prob.held, res.poses[2][1])
+    assert not results["plain"][0] and results["held"][0]
+    for _, T in results.values():
+        R = T[:3, :3] @ truth[2][:3, :3].T
+        assert np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))) < 0.05
+        assert np.linalg.norm(T[:3, 3] - truth[2][:3, 3]) < 0.01
+    import gtsam
+    from gtsam.symbol_shorthand import X
+    v = gtsam.Values()
+    v.insert(X(2), gtsam.Pose3(truth[2]))
+    assert _turned(ba_problem(kfs, {0, 1}, mp), v) == pytest.approx(5.0, abs=1e-6)
+
+
 def test_maps_a_rendered_stretch(stretch, tmp_path):
     """The whole command on 100 frames (about 4 m with a turn): it keeps tracking, writes every
     output, and the trajectory's ATE stays under 1.5 % of the path length. Why that bound:

@@ -149,6 +149,8 @@ class BAProblem:
     # residual at the optimum and tells the poses nothing); they follow that keyframe
     single_kf: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     single_pid: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    iterations: int = 0  # set by solve_ba: LM iterations
+    held: bool = False  # set by solve_ba: solved again with the weak pose prior
 
 
 @dataclass
@@ -206,10 +208,12 @@ def ba_problem(kfs, fixed_ids: set, mp, points: np.ndarray | None = None,
 
 
 def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
-             iterations: int = 8) -> BAResult | None:
+             iterations: int = 8, pose_prior: tuple | None = None) -> BAResult | None:
     """GTSAM Levenberg–Marquardt on stereo (and mono) reprojection factors under a Huber kernel;
-    afterwards observations with chi² over the 95 % threshold are reported as outliers. Touches
-    nothing but ``prob`` (GTSAM releases the GIL while it optimises)."""
+    afterwards observations with chi² over the 95 % threshold are reported as outliers.
+    ``pose_prior`` (degrees, metres, max turn degrees): a solve that turns a free keyframe by
+    more than max turn is done again with a weak prior of those sigmas on the free poses.
+    Touches nothing but ``prob`` (GTSAM releases the GIL while it optimises)."""
     import gtsam
     from gtsam.symbol_shorthand import L, X
     K = gtsam.Cal3_S2Stereo(cam.fx, cam.fy, 0.0, cam.cx, cam.cy, cam.baseline)
@@ -244,6 +248,19 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
     try:
         optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
         result = optimizer.optimize()
+        if pose_prior is not None and _turned(prob, result) > pose_prior[2]:
+            # a free keyframe turned further than a local correction does: the window is
+            # weakly held along some direction (few points shared with fixed keyframes, far
+            # monocular points). Solved again with a weak prior on the free poses at their
+            # tracked values, negligible against the observations where they do fix the pose
+            r, t = np.radians(pose_prior[0]), pose_prior[1]
+            weak = gtsam.noiseModel.Diagonal.Sigmas(np.array([r, r, r, t, t, t]))
+            for k, T in prob.poses.items():
+                if k not in prob.fixed:
+                    graph.add(gtsam.PriorFactorPose3(X(k), gtsam.Pose3(T), weak))
+            optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+            result = optimizer.optimize()
+            prob.held = True
     except RuntimeError:
         return None
     poses = {k: (T, result.atPose3(X(k)).matrix()) for k, T in prob.poses.items()
@@ -261,6 +278,17 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
                                      prob.ur[o], inv_sigma2_levels[prob.level[o]], cam)
         outliers.append(o[chi2 > np.where(st, CHI2_STEREO, CHI2_MONO)])
     return BAResult(poses, prob.points, xyz, np.concatenate(outliers))
+
+
+def _turned(prob: BAProblem, result) -> float:
+    """The largest rotation (degrees) of a free keyframe between ``prob`` and a GTSAM result."""
+    from gtsam.symbol_shorthand import X
+    worst = 0.0
+    for k, T in prob.poses.items():
+        if k not in prob.fixed:
+            R = T[:3, :3].T @ result.atPose3(X(k)).rotation().matrix()
+            worst = max(worst, math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(R) - 1) / 2)))))
+    return worst
 
 
 def apply_ba(prob: BAProblem, res: BAResult, mp, keyframes) -> int:

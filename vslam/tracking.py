@@ -63,6 +63,11 @@ class TrackerParams:
     # depth error there; 0 = stereo for all. Lap ATE measured for 0 / 40 / 20: KITTI seq1_51
     # 0.144 / 0.088 / 0.046 m, corridor 0.67 / 0.22 / 0.20, living room 0.044 / 0.043 / 0.038,
     # office 0.063 / 0.129 / 0.105, 320×240 two laps with loops 0.098 / 0.075 / 0.130
+    ba_max_turn_deg: float = 1.0  # local BA turning a free keyframe further: solved again ...
+    ba_pose_prior_deg: float = 1.0  # ... with a weak prior on the free poses (0 = never) ...
+    ba_pose_prior_m: float = 0.1  # ... sigmas in degrees and metres. Lap-1 ATE without / with
+    # (max turn 2° / 1°): corridor 0.91 / 0.24 / 0.10 m, KITTI seq1_51 0.085 (no BA re-solved),
+    # living room 0.039 / 0.042 / 0.043, office 0.097 / 0.095 / 0.095
     motion_radius: float = 15.0  # frame-to-frame search radius, pixels at level 0
     local_radius: float = 4.0  # local-map search radius from the tracked pose, pixels at level 0
     max_hamming: int = 80  # max Hamming distance of a projection match
@@ -116,6 +121,7 @@ class Tracker:
         self._tree = None  # k-d tree over the current frame's keypoints
         self.last_frame = None  # (features, point id per feature) of the last tracked frame
         self.n_triangulated = 0  # map points made from two keyframes
+        self.n_ba_held = 0  # local BAs solved again with the weak pose prior
 
     # -----------------------------------------------------------------------------------------
     def _frame_features(self, left, right, job=None):
@@ -428,11 +434,13 @@ class Tracker:
                           min_disparity=min_disp)
         if prob is None:
             return
-        job = (self._ba_pool.submit(solve_ba, prob, self.cam, self.inv_sigma2)
-               if self._ba_pool is not None else None)
+        args = (prob, self.cam, self.inv_sigma2, 8,
+                (self.p.ba_pose_prior_deg, self.p.ba_pose_prior_m, self.p.ba_max_turn_deg)
+                if self.p.ba_pose_prior_deg > 0 else None)
+        job = self._ba_pool.submit(solve_ba, *args) if self._ba_pool is not None else None
         self._ba = (prob, job, kf.id)
         if job is None:
-            self._finish_ba(solve_ba(prob, self.cam, self.inv_sigma2))
+            self._finish_ba(solve_ba(*args))
 
     def _create_points(self, kf):
         """Two-view points between the new keyframe and its best covisible ones, from the
@@ -470,6 +478,7 @@ class Tracker:
         self._ba = None
         mp = self.map
         if res is not None:
+            self.n_ba_held += prob.held
             last_kf = mp.keyframes[-1]
             T_old = last_kf.T_wc.copy()
             apply_ba(prob, res, mp, mp.keyframes)
