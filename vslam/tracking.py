@@ -153,10 +153,7 @@ class Tracker:
             cand = cand[:max(n_close, self.p.min_new_points, fill)]
         cand = cand[:self.p.max_new_points]
         if cand.size:
-            uv = fl.xy[cand].astype(np.float64)
-            z = depth[cand].astype(np.float64)
-            Pc = np.stack([(uv[:, 0] - self.cam.cx) / self.cam.fx * z,
-                           (uv[:, 1] - self.cam.cy) / self.cam.fy * z, z], 1)
+            Pc = self.cam.backproject(fl.xy[cand], depth[cand])
             Pw = Pc @ T_wc[:3, :3].T + T_wc[:3, 3]
             ids = mp.add_points(Pw, fl.desc[cand], kf.id)
             kf.point_ids[cand] = ids
