@@ -69,3 +69,27 @@ def test_another_world_is_lost_not_wrong(lap1_map, tmp_path):
     s = run_relocalize(lap1_map[0], open_sequence(seq_dir), tmp_path / "r", progress=False)
     assert s["localized"] == 0 and s["lost"] == 60
     assert np.isclose(s["localized_fraction"], 0.0)
+
+
+def test_stereo_reads_the_right_image_only_to_relocalize(two_laps, lap1_map):
+    """Tracking against the map's 3D points needs the left image alone: the right image of a
+    frame is read (and matched) only when that frame relocalizes, i.e. when tracking failed."""
+    from vslam.camera import StereoCamera
+    from vslam.io.mapfile import load_map, unpack_map
+    from vslam.relocalize import LOST, TRACKING, Localizer
+    map_path, n1 = lap1_map
+    seq = open_sequence(two_laps)
+    md = load_map(map_path)
+    mp, place = unpack_map(md)
+    loc = Localizer(StereoCamera.from_dict(md.header["camera"], str(map_path)), mp, place)
+    reads, states = [], []
+    for f in seq.prefetch(range(n1, n1 + 40), depth=False, right=False):
+        assert f.right is None
+
+        def right(i=f.index):
+            reads.append(i)
+            return seq.right_gray(i)
+        states.append((f.index, loc.localize(f.left_gray, right)["state"]))
+    tracked = [i for i, s in states if s == TRACKING]
+    assert len(tracked) >= 30 and not set(tracked) & set(reads)
+    assert set(reads) == {i for i, s in states if s != TRACKING} and states[0][1] != LOST
