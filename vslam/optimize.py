@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .geometry import inv_pose, rigid
+from .geometry import inv_pose, rigid, rotation_angle
 
 CHI2_STEREO = 7.815  # 95 % of chi² with 3 degrees of freedom
 CHI2_MONO = 5.991  # 2 degrees of freedom
@@ -23,11 +23,11 @@ def _hat(v):
 
 
 def se3_exp(xi: np.ndarray) -> np.ndarray:
-    """exp of a twist (ρ, φ) as a 4×4 matrix (scalar arithmetic: it runs once per Gauss–Newton
-    step, where numpy's per-call cost on 3×3 arrays would dominate)."""
-    x, y, z = float(xi[3]), float(xi[4]), float(xi[5])
-    th = math.sqrt(x * x + y * y + z * z)
-    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    """exp of a twist (ρ, φ) as a 4×4 matrix (scalar trigonometry: it runs once per
+    Gauss–Newton step, where numpy's per-call cost on tiny arrays dominates)."""
+    phi = xi[3:]
+    th = math.sqrt(float(phi @ phi))
+    K = _hat(phi)
     T = np.eye(4)
     if th < 1e-10:
         T[:3, :3] += K
@@ -283,12 +283,9 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
 def _turned(prob: BAProblem, result) -> float:
     """The largest rotation (degrees) of a free keyframe between ``prob`` and a GTSAM result."""
     from gtsam.symbol_shorthand import X
-    worst = 0.0
-    for k, T in prob.poses.items():
-        if k not in prob.fixed:
-            R = T[:3, :3].T @ result.atPose3(X(k)).rotation().matrix()
-            worst = max(worst, math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(R) - 1) / 2)))))
-    return worst
+    R = [T[:3, :3].T @ result.atPose3(X(k)).rotation().matrix()
+         for k, T in prob.poses.items() if k not in prob.fixed]
+    return float(np.degrees(rotation_angle(np.stack(R))).max()) if R else 0.0
 
 
 def apply_ba(prob: BAProblem, res: BAResult, mp, keyframes) -> int:

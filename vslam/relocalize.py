@@ -20,7 +20,6 @@ import numpy as np
 from .errors import CalibrationError, SequenceError, VslamError
 from .geometry import inv_pose, rigid
 from .loop import grid_cells
-from .features import stereo_match
 from .optimize import optimize_pose
 from .tracking import pnp_from_descriptors
 
@@ -91,9 +90,7 @@ class Localizer:
             return ur
         left, right = self._pair
         self._pair = None
-        right = right() if callable(right) else right
-        ur, _ = stereo_match(fl, self.t._extract_right(right), left, right, self.cam.bf,
-                             self.t.extract.scales, ratio=self.t.p.stereo_ratio)
+        _, ur, _ = self.t._frame_features(left, right() if callable(right) else right, fl=fl)
         return ur
 
     def _local_points(self):

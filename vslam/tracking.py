@@ -124,10 +124,15 @@ class Tracker:
         self.n_ba_held = 0  # local BAs solved again with the weak pose prior
 
     # -----------------------------------------------------------------------------------------
-    def _frame_features(self, left, right, job=None):
-        job = job or self._pool.submit(self._extract_right, right)
-        fl = self.extract(left)
-        fr = job.result()
+    def _frame_features(self, left, right, job=None, fl=None):
+        """Left features (``fl`` where already extracted; else extracted while the right
+        image's are, in a thread), the right image's x per feature and the stereo depth."""
+        if fl is not None:
+            fr = self._extract_right(right)
+        else:
+            job = job or self._pool.submit(self._extract_right, right)
+            fl = self.extract(left)
+            fr = job.result()
         ur, depth = stereo_match(fl, fr, left, right, self.cam.bf, self.extract.scales,
                                  ratio=self.p.stereo_ratio)
         return fl, ur, depth
