@@ -109,6 +109,18 @@ def _observe(cam, T_wc, Pw, rng, noise=0.5):
     return np.stack([u + k[:, 0], v + k[:, 1]], 1), ur + k[:, 2]
 
 
+def _keyframe(mp, k, T_guess, uv, ur, point_ids):
+    """Keyframe ``k`` (frame k, time k) at ``T_guess`` seeing ``point_ids`` at ``uv`` / ``ur``
+    on pyramid level 0, added to ``mp``."""
+    from vslam.map import KeyFrame
+    n = len(uv)
+    kf = KeyFrame(k, k, float(k), T_guess, uv.astype(np.float32), np.zeros(n, np.int32),
+                  np.zeros((n, 32), np.uint8), ur.astype(np.float32), np.ones(n, np.float32),
+                  point_ids)
+    mp.add_keyframe(kf)
+    return kf
+
+
 def test_pose_optimisation_rejects_outliers():
     rng = np.random.default_rng(0)
     cam, Pw = _scene(rng)
@@ -122,7 +134,7 @@ def test_pose_optimisation_rejects_outliers():
 
 
 def test_local_bundle_adjustment_converges_to_truth():
-    from vslam.map import KeyFrame, Map
+    from vslam.map import Map
     rng = np.random.default_rng(1)
     cam, Pw = _scene(rng, 300)
     mp = Map()
@@ -135,11 +147,7 @@ def test_local_bundle_adjustment_converges_to_truth():
         guess = T.copy()
         if k > 0:
             guess[:3, 3] += rng.normal(0, 0.05, 3)
-        kf = KeyFrame(k, k, float(k), guess, uv.astype(np.float32), np.zeros(len(Pw), np.int32),
-                      np.zeros((len(Pw), 32), np.uint8), ur.astype(np.float32),
-                      np.ones(len(Pw), np.float32), ids.copy())
-        mp.add_keyframe(kf)
-        kfs.append(kf)
+        kfs.append(_keyframe(mp, k, guess, uv, ur, ids.copy()))
     err_before = np.mean([np.linalg.norm(k.T_wc[:3, 3] - t[:3, 3]) for k, t in zip(kfs, truth)])
     pts_before = np.linalg.norm(mp.xyz[ids] - Pw, axis=1).mean()
     local_bundle_adjustment(kfs, {0}, mp, cam, np.ones(8), iterations=20)
@@ -151,7 +159,7 @@ def test_local_bundle_adjustment_converges_to_truth():
 
 def test_far_observations_become_monocular_factors():
     """``min_disparity``: an observation under it keeps only its left-image position."""
-    from vslam.map import KeyFrame, Map
+    from vslam.map import Map
     from vslam.optimize import ba_problem
     rng = np.random.default_rng(2)
     cam, Pw = _scene(rng, 200)
@@ -161,10 +169,7 @@ def test_far_observations_become_monocular_factors():
     for k in range(2):  # two keyframes 0.1 m apart see every point
         T = make_pose(np.eye(3), [0.1 * k, 0, 0])
         uv, ur = _observe(cam, T, Pw, rng, noise=0.0)
-        kfs.append(KeyFrame(k, k, float(k), T, uv.astype(np.float32),
-                            np.zeros(len(Pw), np.int32), np.zeros((len(Pw), 32), np.uint8),
-                            ur.astype(np.float32), np.ones(len(Pw), np.float32), ids.copy()))
-        mp.add_keyframe(kfs[-1])
+        kfs.append(_keyframe(mp, k, T, uv, ur, ids.copy()))
     prob = ba_problem(kfs, {0}, mp, min_disparity=10.0)
     last = prob.kf == 1
     disp = cam.bf / Pw[prob.pid[last], 2]  # 5-24 px: points 2-9 m away, 48 px·m
@@ -177,7 +182,7 @@ def test_far_observations_become_monocular_factors():
 def test_points_one_keyframe_sees_stay_out_of_ba_and_follow_it():
     """A point only one keyframe of the window sees tells the poses nothing: it is left out
     of the problem, and after the solve it moves with its keyframe."""
-    from vslam.map import KeyFrame, Map
+    from vslam.map import Map
     from vslam.optimize import ba_problem, solve_ba, apply_ba
     rng = np.random.default_rng(3)
     cam, Pw = _scene(rng, 300)
@@ -192,10 +197,7 @@ def test_points_one_keyframe_sees_stay_out_of_ba_and_follow_it():
             pid[:50] = -1  # the first 50 points: only the last keyframe sees them
         guess = T.copy()
         guess[:3, 3] += [0.03, -0.02, 0.02] if k == 2 else 0
-        kfs.append(KeyFrame(k, k, float(k), guess, uv.astype(np.float32),
-                            np.zeros(len(Pw), np.int32), np.zeros((len(Pw), 32), np.uint8),
-                            ur.astype(np.float32), np.ones(len(Pw), np.float32), pid))
-        mp.add_keyframe(kfs[-1])
+        kfs.append(_keyframe(mp, k, guess, uv, ur, pid))
     prob = ba_problem(kfs, {0, 1}, mp)
     assert not np.isin(ids[:50], prob.points).any() and len(prob.points) == 250
     assert (np.sort(prob.single_pid) == ids[:50]).all() and (prob.single_kf == 2).all()
@@ -209,7 +211,7 @@ def test_ba_turning_a_keyframe_far_is_solved_again_with_a_weak_prior():
     """A local BA that turns a free keyframe further than ``max turn`` is solved again with a
     weak prior on the free poses; against hundreds of observations the prior changes nothing
     that matters: a keyframe tracked 5° off still comes back to the truth."""
-    from vslam.map import KeyFrame, Map
+    from vslam.map import Map
     from vslam.optimize import ba_problem, solve_ba, _turned
     rng = np.random.default_rng(4)
     cam, Pw = _scene(rng, 300)
@@ -222,10 +224,7 @@ def test_ba_turning_a_keyframe_far_is_solved_again_with_a_weak_prior():
         guess = T.copy()
         if k == 2:
             guess[:3, :3] = Rotation.from_rotvec([0, np.radians(5), 0]).as_matrix()
-        kfs.append(KeyFrame(k, k, float(k), guess, uv.astype(np.float32),
-                            np.zeros(len(Pw), np.int32), np.zeros((len(Pw), 32), np.uint8),
-                            ur.astype(np.float32), np.ones(len(Pw), np.float32), ids.copy()))
-        mp.add_keyframe(kfs[-1])
+        kfs.append(_keyframe(mp, k, guess, uv, ur, ids.copy()))
     results = {}
     for name, prior in (("plain", None), ("held", (1.0, 0.1, 2.0))):
         prob = ba_problem(kfs, {0, 1}, mp)
