@@ -85,3 +85,40 @@ def test_no_loop_in_a_hall_of_identical_bays(tmp_path):
     s = run_map(seq, tmp_path / "c", TrackerParams(**pinned, loop=unguarded), progress=False)
     loops = json.loads((tmp_path / "c" / "stats.json").read_text())["loops"]
     assert len(loops) >= 1 and max(_gt_error(seq, lp)[0] for lp in loops) > 1.0
+
+
+def test_loop_candidate_is_refitted_to_its_own_points():
+    """Verification places the query on the old place's points, and measures the loop against
+    the candidate keyframe refitted to its own observations of those points (they may have
+    moved since it saw them: an earlier correction moves points with their reference keyframes).
+    The refit recovers the pose the observations say whatever the stored pose; a stored pose
+    within the tolerance (1° off here) is measured against, one 3° off is refused."""
+    from scipy.spatial.transform import Rotation
+
+    from vslam.camera import StereoCamera
+    from vslam.geometry import make_pose
+    from vslam.loop import LoopCloser
+    from vslam.map import KeyFrame, Map
+    from vslam.tracking import Tracker, TrackerParams
+    rng = np.random.default_rng(4)
+    cam = StereoCamera(400, 400, 320, 240, 640, 480, baseline=0.12)
+    Pw = rng.uniform([-3, -1.5, 2], [3, 1.5, 9], (300, 3))
+    T_true = make_pose(Rotation.from_rotvec([0.02, 0.1, 0.0]).as_matrix(), [0.3, 0.0, 0.5])
+    Pc = Pw @ inv_pose(T_true)[:3, :3].T + inv_pose(T_true)[:3, 3]
+    u, v = cam.fx * Pc[:, 0] / Pc[:, 2] + cam.cx, cam.fy * Pc[:, 1] / Pc[:, 2] + cam.cy
+    ur = u - cam.bf / Pc[:, 2]
+    noise = rng.normal(0, 0.5, (300, 3))
+    t = Tracker(cam, TrackerParams(loop_closing=False))
+    t.map = mp = Map()
+    ids = mp.add_points(Pw, np.zeros((300, 32), np.uint8), 0)
+    lc = LoopCloser(t, background=False)
+    for deg, usable in ((0.0, True), (1.0, True), (3.0, False)):
+        turned = make_pose(Rotation.from_rotvec([0, np.radians(deg), 0]).as_matrix(), [0, 0, 0])
+        kf = KeyFrame(0, 0, 0.0, T_true @ turned, np.c_[u, v].astype(np.float32) + noise[:, :2],
+                      np.zeros(300, np.int32), np.zeros((300, 32), np.uint8),
+                      (ur + noise[:, 2]).astype(np.float32), (cam.bf / Pc[:, 2]).astype(np.float32),
+                      ids.copy())
+        T_c = lc._refit(kf)
+        E = inv_pose(T_true) @ T_c
+        assert np.linalg.norm(E[:3, 3]) < 0.02 and np.degrees(rotation_angle(E[:3, :3])) < 0.2
+        assert lc._agrees(kf.T_wc, T_c, lc.p.self_m, lc.p.self_deg) == usable

@@ -7,7 +7,8 @@ Verification of a candidate keyframe C for the new keyframe Q: Q's features are 
 descriptor (ratio test) to the map points of C and its covisible keyframes, PnP-RANSAC gives Q's
 pose in the old map, robust stereo pose optimisation refines it, a projection search from that
 pose adds the group's other points, and a second optimisation must keep ``min_inliers`` spread
-over the image. A loop is accepted only when ``consistency`` consecutive keyframes verify with
+over the image; Q's pose relative to C is then taken against C refitted to its own observations
+of those points (they may have moved since C saw them). A loop is accepted only when ``consistency`` consecutive keyframes verify with
 corrections that agree, and the correction is no larger than the drift odometry could have
 accumulated over the path between C and Q (repeated rooms and identical furniture give
 verifiable but impossible corrections).
@@ -44,6 +45,10 @@ class LoopParams:
     drift_deg_per_m: float = 0.5
     odom_sigma_m: float = 0.02
     odom_sigma_deg: float = 0.5
+    self_m: float = 0.15  # C's pose refitted to its own observations of the map points must
+    self_deg: float = 2.0  # agree this well with its stored pose (measured on the corridor:
+    # up to 0.06 m / 1.1° where the refit makes the loop 10× more accurate; 3.5° where neither
+    # pose gives a loop within 3° of the truth)
     covis_edges: int = 100  # covisibility edges between keyframes sharing this many points
 
 
@@ -72,7 +77,7 @@ class LoopCloser:
         self._pool = ThreadPoolExecutor(1) if background else None
         self.index = PlaceIndex(pool=self._pool)  # vocabulary (re)training in the background
         self.loops: list[Loop] = []
-        self.rejected = dict(consistency=0, drift=0, geometry=0)
+        self.rejected = dict(consistency=0, drift=0, geometry=0, inconsistent=0)
         self._streak = []  # recent verified (query, match, correction)
         self._job = None
         self._path = [0.0]  # cumulative keyframe path length
@@ -114,10 +119,11 @@ class LoopCloser:
         self._streak = []
         self._close(kf, cand, T_wq, assoc, n_inl, cm, cdeg)
 
-    def _agrees(self, C1, C2):
+    def _agrees(self, C1, C2, m=None, deg=None):
         D = inv_pose(C1) @ C2
-        return (np.linalg.norm(D[:3, 3]) <= self.p.agree_m
-                and np.degrees(rotation_angle(D[:3, :3])) <= self.p.agree_deg)
+        return (np.linalg.norm(D[:3, 3]) <= (self.p.agree_m if m is None else m)
+                and np.degrees(rotation_angle(D[:3, :3])) <= (self.p.agree_deg if deg is None
+                                                              else deg))
 
     def _candidates(self, kf):
         kfs = self.t.map.keyframes
@@ -173,7 +179,27 @@ class LoopCloser:
                                                          cam.height) < self.p.min_cells:
             self.rejected["geometry"] += 1
             return None
-        return T2, assoc, int(inl2.size)
+        # the loop is measured against C's stored pose, but Q was placed on the old place's
+        # points, and those can disagree with C (moved by an earlier correction with other
+        # reference keyframes): Q's pose relative to C is taken against C refitted to its own
+        # observations of the same points. Where they disagree a lot, the old place's map is
+        # too inconsistent to measure anything against
+        T_c = self._refit(cand)
+        if T_c is None or not self._agrees(cand.T_wc, T_c, self.p.self_m, self.p.self_deg):
+            self.rejected["inconsistent"] += 1
+            return None
+        return rigid(cand.T_wc @ inv_pose(T_c) @ T2), assoc, int(inl2.size)
+
+    def _refit(self, kf):
+        """A keyframe's pose from its own observations of the current map points."""
+        mp, t = self.t.map, self.t
+        m = np.flatnonzero(kf.point_ids >= 0)
+        m = m[mp.alive[kf.point_ids[m]]]
+        if m.size < self.p.min_matches:
+            return None
+        T, ok = optimize_pose(kf.T_wc, mp.xyz[kf.point_ids[m]], kf.xy[m].astype(float),
+                              kf.ur[m].astype(float), t.inv_sigma2[kf.octave[m]], t.cam)
+        return T if ok.sum() >= self.p.min_matches else None
 
     # ------------------------------------------------------------------------------------
     def _close(self, kf, cand, T_wq, assoc, n_inl, cm, cdeg):
