@@ -78,6 +78,7 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
                               T_match_query=lp.T_match_query.tolist()))
     summary = dict(frames=n, keyframes=len(kfs), map_points=int(tracker.map.alive.sum()),
                    two_view_points=tracker.n_triangulated, ba_held=tracker.n_ba_held,
+                   global_ba=tracker.global_ba_info,
                    loops=len(loops),
                    loop_rejections=dict(tracker.loop.rejected) if tracker.loop else None,
                    lost_frames=int(lost.sum()), resets=tracker.resets, wall_s=wall,

@@ -86,6 +86,7 @@ class TrackerParams:
     triangulate: bool = True  # also points from pairs of keyframes (far texture); False =
     triangulation: object = None  # stereo points only. TriangulationParams (None = defaults)
     loop_closing: bool = True
+    global_ba_iterations: int = 10  # after a run that closed loops: global BA (0 = none)
     loop: object = None  # LoopParams (None = defaults)
     async_mapping: bool = False  # local BA in a background thread (on 2 cores: no faster, and not deterministic)
 
@@ -122,6 +123,7 @@ class Tracker:
         self.last_frame = None  # (features, point id per feature) of the last tracked frame
         self.n_triangulated = 0  # map points made from two keyframes
         self.n_ba_held = 0  # local BAs solved again with the weak pose prior
+        self.global_ba_info = None  # what the final global BA did (see finish)
 
     # -----------------------------------------------------------------------------------------
     def _frame_features(self, left, right, job=None, fl=None):
@@ -498,7 +500,27 @@ class Tracker:
 
     def finish(self):
         """Wait for background mapping and loop correction and apply them (call once after
-        the last frame)."""
+        the last frame); after a run that closed loops, a global bundle adjustment."""
         self._poll_mapping(wait=True)
         if self.loop is not None:
             self.loop.finish()
+            if self.loop.loops and self.p.global_ba_iterations > 0:
+                self.global_ba_info = self._global_ba()
+
+    def _global_ba(self) -> dict:
+        """Every keyframe and map point together (keyframe 0 fixed): the pose graph moved
+        keyframes and points with their reference keyframes, this makes them agree again."""
+        t0 = time.perf_counter()
+        mp = self.map
+        min_disp = (self.cam.fx / self.p.stereo_factor_baselines
+                    if self.p.stereo_factor_baselines > 0 else 0.0)
+        prob = ba_problem(mp.keyframes, {0}, mp, min_disparity=min_disp)
+        if prob is None:
+            return dict(done=False)
+        res = solve_ba(prob, self.cam, self.inv_sigma2, self.p.global_ba_iterations)
+        if res is None:
+            return dict(done=False)
+        removed = apply_ba(prob, res, mp, mp.keyframes)
+        return dict(done=True, keyframes=len(prob.poses), points=int(prob.points.size),
+                    observations=int(prob.kf.size), iterations=prob.iterations,
+                    outliers_removed=removed, seconds=time.perf_counter() - t0)
