@@ -157,6 +157,39 @@ def test_local_bundle_adjustment_converges_to_truth():
     assert pts_after < 0.5 * pts_before
 
 
+def test_global_bundle_adjustment_after_loops():
+    """After a run that closed loops, ``Tracker.finish`` adjusts every keyframe and point
+    together (keyframe 0 fixed): keyframes a pose graph left 5 cm off and points moved with
+    them come back to what the observations say; without a loop nothing is touched."""
+    from vslam.map import Map
+    from vslam.tracking import Tracker, TrackerParams
+    rng = np.random.default_rng(5)
+    cam, Pw = _scene(rng, 300)
+    truth = [make_pose(Rotation.from_rotvec([0, 0.03 * k, 0]).as_matrix(), [0.3 * k, 0, 0.2 * k])
+             for k in range(5)]
+    for closed in (True, False):
+        t = Tracker(cam, TrackerParams(stereo_factor_baselines=0))
+        t.map = mp = Map()
+        ids = mp.add_points(Pw + rng.normal(0, 0.05, Pw.shape), np.zeros((300, 32), np.uint8), 0)
+        kfs = []
+        for k, T in enumerate(truth):
+            uv, ur = _observe(cam, T, Pw, rng, noise=0.3)
+            guess = T.copy()
+            if k > 0:
+                guess[:3, 3] += rng.normal(0, 0.05, 3)
+            kfs.append(_keyframe(mp, k, guess, uv, ur, ids.copy()))
+        t.loop.loops = ["a closed loop"] if closed else []
+        before = [k.T_wc.copy() for k in kfs]
+        t.finish()
+        err = np.mean([np.linalg.norm(k.T_wc[:3, 3] - T[:3, 3]) for k, T in zip(kfs, truth)])
+        if closed:
+            assert t.global_ba_info["done"] and t.global_ba_info["keyframes"] == 5
+            assert err < 0.01
+        else:
+            assert t.global_ba_info is None
+            assert all((k.T_wc == b).all() for k, b in zip(kfs, before))
+
+
 def test_far_observations_become_monocular_factors():
     """``min_disparity``: an observation under it keeps only its left-image position."""
     from vslam.map import Map
