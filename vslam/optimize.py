@@ -120,11 +120,11 @@ def optimize_pose(T_wc: np.ndarray, pts_w: np.ndarray, uv: np.ndarray, ur: np.nd
             except np.linalg.LinAlgError:
                 break
             T_cw = se3_exp(dx) @ T_cw
-            if np.abs(dx).max() < 1e-7:
+            if np.abs(dx).max() < 1e-5:
                 break
         chi2, _ = reprojection_chi2(T_cw, pts_w, uv, ur, inv_sigma2, cam)
         inlier = chi2 <= thr
-        if inlier.sum() < 10:
+        if inlier.sum() < 10 or (inlier == m).all():  # same set: the next round is this one
             break
     return inv_pose(rigid(T_cw)), inlier
 
