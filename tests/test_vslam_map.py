@@ -190,6 +190,35 @@ def test_global_bundle_adjustment_after_loops():
             assert all((k.T_wc == b).all() for k, b in zip(kfs, before))
 
 
+def test_global_ba_leaves_out_what_would_make_it_indeterminate():
+    """``drop_gross_outliers``: observations 20× over the outlier threshold, and monocular-only
+    points whose rays barely diverge (a two-view point drifted out to 90 m), leave the problem;
+    well-observed points stay, and so do far points a stereo observation fixes."""
+    from vslam.map import Map
+    from vslam.optimize import ba_problem, drop_gross_outliers
+    rng = np.random.default_rng(6)
+    cam, Pw = _scene(rng, 100)
+    Pw = np.vstack([Pw, [[0.5, 0.2, 90.0], [-0.5, 0.1, 95.0]]])  # 100: mono-only, 101: stereo
+    mp = Map()
+    ids = mp.add_points(Pw, np.zeros((len(Pw), 32), np.uint8), 0)
+    kfs = []
+    for k in range(3):  # 0.2 m apart: under 0.3° of parallax at 90 m
+        T = make_pose(np.eye(3), [0.1 * k, 0, 0])
+        uv, ur = _observe(cam, T, Pw, rng, noise=0.3)
+        ur[100] = -1
+        if k == 1:
+            uv[5] += 60.0  # a gross outlier
+        kfs.append(_keyframe(mp, k, T, uv, ur, ids.copy()))
+    prob = ba_problem(kfs, {0}, mp)
+    out = drop_gross_outliers(prob, cam, np.ones(8))
+    gone = {(int(k), int(p)) for k, p in zip(prob.kf, prob.pid)} - \
+        {(int(k), int(p)) for k, p in zip(out.kf, out.pid)}
+    assert (1, ids[5]) in gone
+    assert {(k, ids[100]) for k in range(3)} <= gone
+    assert ids[101] in out.points and len(gone) == 4
+    assert np.allclose(out.xyz[np.searchsorted(out.points, ids[101])], Pw[101])
+
+
 def test_far_observations_become_monocular_factors():
     """``min_disparity``: an observation under it keeps only its left-image position."""
     from vslam.map import Map

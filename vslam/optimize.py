@@ -207,6 +207,54 @@ def ba_problem(kfs, fixed_ids: set, mp, points: np.ndarray | None = None,
         single_pid=cat([p for _, p in single]) if single else np.zeros(0, int))
 
 
+def drop_gross_outliers(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
+                        factor: float = 20.0, max_depth: float = np.inf,
+                        min_parallax_deg: float = 1.0) -> BAProblem:
+    """``prob`` without the observations whose reprojection error is over ``factor`` times the
+    outlier threshold, whose point is behind the camera or further than ``max_depth`` (two-view
+    points of almost no parallax drift out to kilometres, and leave the system
+    indeterminate), and then those of points left with one observation: a large problem assembled from a
+    whole map after pose-graph corrections has some, and a few of them can stop
+    Levenberg–Marquardt from taking any step. Keyframes left without observations go too."""
+    keep = np.ones(len(prob.kf), bool)
+    where = np.searchsorted(prob.points, prob.pid)
+    for k, T in prob.poses.items():
+        o = np.flatnonzero(prob.kf == k)
+        chi2, st = reprojection_chi2(inv_pose(T), prob.xyz[where[o]],
+                                     np.stack([prob.u[o], prob.v[o]], 1), prob.ur[o],
+                                     inv_sigma2_levels[prob.level[o]], cam)
+        keep[o] = chi2 <= factor * np.where(st, CHI2_STEREO, CHI2_MONO)
+        Tcw = inv_pose(T)
+        keep[o] &= (prob.xyz[where[o]] @ Tcw[2, :3] + Tcw[2, 3]) <= max_depth
+    # points fixed by monocular rays alone need parallax between them (else their depth is
+    # free and the system indeterminate); one ray fixes nothing
+    n = int(prob.pid.max()) + 1
+    centres = np.stack([prob.poses[k][:3, 3] for k in prob.kf.tolist()])
+    ray = prob.xyz[where] - centres
+    ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-12)
+    mean = np.zeros((n, 3))
+    np.add.at(mean, prob.pid[keep], ray[keep])
+    mean /= np.maximum(np.linalg.norm(mean, axis=1, keepdims=True), 1e-12)
+    spread = np.zeros(n)
+    np.maximum.at(spread, prob.pid[keep], np.arccos(np.clip(
+        (ray[keep] * mean[prob.pid[keep]]).sum(1), -1.0, 1.0)))
+    stereo = np.zeros(n, bool)
+    stereo[prob.pid[keep & (prob.ur >= 0)]] = True
+    count = np.bincount(prob.pid[keep], minlength=n)
+    good = (count >= 2) & (stereo | (2 * spread >= np.radians(min_parallax_deg)))
+    keep &= good[prob.pid]
+    if keep.all():
+        return prob
+    pts = np.unique(prob.pid[keep])
+    seen = set(np.unique(prob.kf[keep]).tolist())
+    fixed = {k for k in prob.fixed if k in seen} or {min(seen)}
+    return BAProblem(
+        poses={k: T for k, T in prob.poses.items() if k in seen}, fixed=fixed, points=pts,
+        xyz=prob.xyz[np.searchsorted(prob.points, pts)], kf=prob.kf[keep], feat=prob.feat[keep],
+        pid=prob.pid[keep], u=prob.u[keep], v=prob.v[keep], ur=prob.ur[keep],
+        level=prob.level[keep], single_kf=prob.single_kf, single_pid=prob.single_pid)
+
+
 def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
              iterations: int = 8, pose_prior: tuple | None = None) -> BAResult | None:
     """GTSAM Levenberg–Marquardt on stereo (and mono) reprojection factors under a Huber kernel;

@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 from .features import ORBExtractor, ORBParams, hamming, stereo_match
 from .geometry import inv_pose, rigid
 from .map import KeyFrame, Map
-from .optimize import apply_ba, ba_problem, optimize_pose, solve_ba
+from .optimize import apply_ba, ba_problem, drop_gross_outliers, optimize_pose, solve_ba
 from .triangulate import TriangulationParams, triangulate_pair
 
 OK, LOST, INIT = "tracking", "lost", "initialised"
@@ -87,6 +87,7 @@ class TrackerParams:
     triangulation: object = None  # stereo points only. TriangulationParams (None = defaults)
     loop_closing: bool = True
     global_ba_iterations: int = 10  # after a run that closed loops: global BA (0 = none)
+    global_ba_max_depth_baselines: float = 1000.0  # points further away are left out of it
     loop: object = None  # LoopParams (None = defaults)
     async_mapping: bool = False  # local BA in a background thread (on 2 cores: no faster, and not deterministic)
 
@@ -516,11 +517,16 @@ class Tracker:
                     if self.p.stereo_factor_baselines > 0 else 0.0)
         prob = ba_problem(mp.keyframes, {0}, mp, min_disparity=min_disp)
         if prob is None:
-            return dict(done=False)
+            return dict(done=False, reason="no observations")
+        n_obs = int(prob.kf.size)
+        prob = drop_gross_outliers(prob, self.cam, self.inv_sigma2,
+                                   max_depth=self.p.global_ba_max_depth_baselines * self.cam.baseline)
         res = solve_ba(prob, self.cam, self.inv_sigma2, self.p.global_ba_iterations)
-        if res is None:
-            return dict(done=False)
+        if res is None or prob.iterations == 0:  # no step taken: leave the map as it is
+            return dict(done=False, reason="no Levenberg-Marquardt step",
+                        seconds=time.perf_counter() - t0)
         removed = apply_ba(prob, res, mp, mp.keyframes)
         return dict(done=True, keyframes=len(prob.poses), points=int(prob.points.size),
-                    observations=int(prob.kf.size), iterations=prob.iterations,
+                    observations=int(prob.kf.size), gross_outliers_left_out=n_obs - int(prob.kf.size),
+                    iterations=prob.iterations,
                     outliers_removed=removed, seconds=time.perf_counter() - t0)
