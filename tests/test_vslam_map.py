@@ -121,6 +121,20 @@ def _keyframe(mp, k, T_guess, uv, ur, point_ids):
     return kf
 
 
+def _drifted_keyframes(mp, cam, Pw, truth, rng):
+    """``Pw`` added to ``mp`` about 5 cm off, and a keyframe per pose of ``truth`` observing all
+    of them (0.3 px noise), every pose but the first guessed about 5 cm off: (point ids, kfs)."""
+    ids = mp.add_points(Pw + rng.normal(0, 0.05, Pw.shape), np.zeros((len(Pw), 32), np.uint8), 0)
+    kfs = []
+    for k, T in enumerate(truth):
+        uv, ur = _observe(cam, T, Pw, rng, noise=0.3)
+        guess = T.copy()
+        if k > 0:
+            guess[:3, 3] += rng.normal(0, 0.05, 3)
+        kfs.append(_keyframe(mp, k, guess, uv, ur, ids.copy()))
+    return ids, kfs
+
+
 def test_pose_optimisation_rejects_outliers():
     rng = np.random.default_rng(0)
     cam, Pw = _scene(rng)
@@ -138,16 +152,9 @@ def test_local_bundle_adjustment_converges_to_truth():
     rng = np.random.default_rng(1)
     cam, Pw = _scene(rng, 300)
     mp = Map()
-    ids = mp.add_points(Pw + rng.normal(0, 0.05, Pw.shape), np.zeros((len(Pw), 32), np.uint8), 0)
     truth = [make_pose(Rotation.from_rotvec([0, 0.03 * k, 0]).as_matrix(), [0.3 * k, 0, 0.2 * k])
              for k in range(4)]
-    kfs = []
-    for k, T in enumerate(truth):
-        uv, ur = _observe(cam, T, Pw, rng, noise=0.3)
-        guess = T.copy()
-        if k > 0:
-            guess[:3, 3] += rng.normal(0, 0.05, 3)
-        kfs.append(_keyframe(mp, k, guess, uv, ur, ids.copy()))
+    ids, kfs = _drifted_keyframes(mp, cam, Pw, truth, rng)
     err_before = np.mean([np.linalg.norm(k.T_wc[:3, 3] - t[:3, 3]) for k, t in zip(kfs, truth)])
     pts_before = np.linalg.norm(mp.xyz[ids] - Pw, axis=1).mean()
     local_bundle_adjustment(kfs, {0}, mp, cam, np.ones(8), iterations=20)
@@ -170,14 +177,7 @@ def test_global_bundle_adjustment_after_loops():
     for closed in (True, False):
         t = Tracker(cam, TrackerParams(stereo_factor_baselines=0))
         t.map = mp = Map()
-        ids = mp.add_points(Pw + rng.normal(0, 0.05, Pw.shape), np.zeros((300, 32), np.uint8), 0)
-        kfs = []
-        for k, T in enumerate(truth):
-            uv, ur = _observe(cam, T, Pw, rng, noise=0.3)
-            guess = T.copy()
-            if k > 0:
-                guess[:3, 3] += rng.normal(0, 0.05, 3)
-            kfs.append(_keyframe(mp, k, guess, uv, ur, ids.copy()))
+        _, kfs = _drifted_keyframes(mp, cam, Pw, truth, rng)
         t.loop.loops = ["a closed loop"] if closed else []
         before = [k.T_wc.copy() for k in kfs]
         t.finish()

@@ -8,10 +8,10 @@ descriptor (ratio test) to the map points of C and its covisible keyframes, PnP-
 pose in the old map, robust stereo pose optimisation refines it, a projection search from that
 pose adds the group's other points, and a second optimisation must keep ``min_inliers`` spread
 over the image; Q's pose relative to C is then taken against C refitted to its own observations
-of those points (they may have moved since C saw them). A loop is accepted only when ``consistency`` consecutive keyframes verify with
-corrections that agree, and the correction is no larger than the drift odometry could have
-accumulated over the path between C and Q (repeated rooms and identical furniture give
-verifiable but impossible corrections).
+of those points (they may have moved since C saw them). A loop is accepted only when
+``consistency`` consecutive keyframes verify with corrections that agree, and the correction is
+no larger than the drift odometry could have accumulated over the path between C and Q (repeated
+rooms and identical furniture give verifiable but impossible corrections).
 """
 from __future__ import annotations
 
@@ -192,14 +192,13 @@ class LoopCloser:
 
     def _refit(self, kf):
         """A keyframe's pose from its own observations of the current map points."""
-        mp, t = self.t.map, self.t
-        m = np.flatnonzero(kf.point_ids >= 0)
-        m = m[mp.alive[kf.point_ids[m]]]
-        if m.size < self.p.min_matches:
+        mp = self.t.map
+        assoc = np.where(mp.alive[np.maximum(kf.point_ids, 0)], kf.point_ids, -1)
+        if (assoc >= 0).sum() < self.p.min_matches:
             return None
-        T, ok = optimize_pose(kf.T_wc, mp.xyz[kf.point_ids[m]], kf.xy[m].astype(float),
-                              kf.ur[m].astype(float), t.inv_sigma2[kf.octave[m]], t.cam)
-        return T if ok.sum() >= self.p.min_matches else None
+        T, inl, _ = self.t._pose_from_assoc(kf.T_wc, Features(kf.xy, kf.octave, kf.desc),
+                                            kf.ur, assoc)
+        return T if inl.size >= self.p.min_matches else None
 
     # ------------------------------------------------------------------------------------
     def _close(self, kf, cand, T_wq, assoc, n_inl, cm, cdeg):

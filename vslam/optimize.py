@@ -211,21 +211,21 @@ def drop_gross_outliers(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
                         factor: float = 20.0, max_depth: float = np.inf,
                         min_parallax_deg: float = 1.0) -> BAProblem:
     """``prob`` without the observations whose reprojection error is over ``factor`` times the
-    outlier threshold, whose point is behind the camera or further than ``max_depth`` (two-view
-    points of almost no parallax drift out to kilometres, and leave the system
-    indeterminate), and then those of points left with one observation: a large problem assembled from a
-    whole map after pose-graph corrections has some, and a few of them can stop
-    Levenberg–Marquardt from taking any step. Keyframes left without observations go too."""
+    outlier threshold, whose point is behind the camera or further than ``max_depth``, and then
+    those of points left with one observation or fixed by monocular rays under
+    ``min_parallax_deg`` apart (two-view points of almost no parallax drift out to kilometres and
+    leave the system indeterminate). A large problem assembled from a whole map after pose-graph
+    corrections has some, and a few of them can stop Levenberg–Marquardt from taking any step.
+    Keyframes left without observations go too."""
     keep = np.ones(len(prob.kf), bool)
     where = np.searchsorted(prob.points, prob.pid)
     for k, T in prob.poses.items():
         o = np.flatnonzero(prob.kf == k)
-        chi2, st = reprojection_chi2(inv_pose(T), prob.xyz[where[o]],
-                                     np.stack([prob.u[o], prob.v[o]], 1), prob.ur[o],
+        Tcw, P = inv_pose(T), prob.xyz[where[o]]
+        chi2, st = reprojection_chi2(Tcw, P, np.stack([prob.u[o], prob.v[o]], 1), prob.ur[o],
                                      inv_sigma2_levels[prob.level[o]], cam)
-        keep[o] = chi2 <= factor * np.where(st, CHI2_STEREO, CHI2_MONO)
-        Tcw = inv_pose(T)
-        keep[o] &= (prob.xyz[where[o]] @ Tcw[2, :3] + Tcw[2, 3]) <= max_depth
+        keep[o] = ((chi2 <= factor * np.where(st, CHI2_STEREO, CHI2_MONO))
+                   & (P @ Tcw[2, :3] + Tcw[2, 3] <= max_depth))
     # points fixed by monocular rays alone need parallax between them (else their depth is
     # free and the system indeterminate); one ray fixes nothing
     n = int(prob.pid.max()) + 1

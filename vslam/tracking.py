@@ -433,10 +433,8 @@ class Tracker:
             fixed = {min(window_set)} if len(window_set) > 1 else {kf.id}
         if 0 in window_set:
             fixed.add(0)
-        min_disp = (self.cam.fx / self.p.stereo_factor_baselines
-                    if self.p.stereo_factor_baselines > 0 else 0.0)
         prob = ba_problem([kfs[i] for i in sorted(window_set | fixed)], fixed, mp, points=pts,
-                          min_disparity=min_disp)
+                          min_disparity=self._min_stereo_disparity())
         if prob is None:
             return
         args = (prob, self.cam, self.inv_sigma2, 8,
@@ -446,6 +444,11 @@ class Tracker:
         self._ba = (prob, job, kf.id)
         if job is None:
             self._finish_ba(solve_ba(*args))
+
+    def _min_stereo_disparity(self) -> float:
+        """Disparity (pixels) under which a BA observation is a monocular factor."""
+        return (self.cam.fx / self.p.stereo_factor_baselines
+                if self.p.stereo_factor_baselines > 0 else 0.0)
 
     def _create_points(self, kf):
         """Two-view points between the new keyframe and its best covisible ones, from the
@@ -513,20 +516,19 @@ class Tracker:
         keyframes and points with their reference keyframes, this makes them agree again."""
         t0 = time.perf_counter()
         mp = self.map
-        min_disp = (self.cam.fx / self.p.stereo_factor_baselines
-                    if self.p.stereo_factor_baselines > 0 else 0.0)
-        prob = ba_problem(mp.keyframes, {0}, mp, min_disparity=min_disp)
+        prob = ba_problem(mp.keyframes, {0}, mp, min_disparity=self._min_stereo_disparity())
         if prob is None:
             return dict(done=False, reason="no observations")
         n_obs = int(prob.kf.size)
-        prob = drop_gross_outliers(prob, self.cam, self.inv_sigma2,
-                                   max_depth=self.p.global_ba_max_depth_baselines * self.cam.baseline)
+        max_depth = self.p.global_ba_max_depth_baselines * self.cam.baseline
+        prob = drop_gross_outliers(prob, self.cam, self.inv_sigma2, max_depth=max_depth)
         res = solve_ba(prob, self.cam, self.inv_sigma2, self.p.global_ba_iterations)
         if res is None or prob.iterations == 0:  # no step taken: leave the map as it is
             return dict(done=False, reason="no Levenberg-Marquardt step",
                         seconds=time.perf_counter() - t0)
         removed = apply_ba(prob, res, mp, mp.keyframes)
         return dict(done=True, keyframes=len(prob.poses), points=int(prob.points.size),
-                    observations=int(prob.kf.size), gross_outliers_left_out=n_obs - int(prob.kf.size),
-                    iterations=prob.iterations,
-                    outliers_removed=removed, seconds=time.perf_counter() - t0)
+                    observations=int(prob.kf.size),
+                    gross_outliers_left_out=n_obs - int(prob.kf.size),
+                    iterations=prob.iterations, outliers_removed=removed,
+                    seconds=time.perf_counter() - t0)
