@@ -79,21 +79,16 @@ class LoopCloser:
         self.loops: list[Loop] = []
         self.rejected = dict(consistency=0, drift=0, geometry=0, inconsistent=0)
         self._streak = []  # recent verified (query, match, correction)
-        self._job = None
+        self.pgo_seconds = 0.0  # time spent solving and applying pose graphs
         self._path = [0.0]  # cumulative keyframe path length
 
     # ------------------------------------------------------------------------------------
     def on_keyframe(self, kf) -> None:
-        # a correction solved in the background is applied at the next keyframe: the same
-        # result in every run, whatever the thread timing
-        self.poll(wait=True)
         kfs = self.t.map.keyframes
         if kf.id > 0:
             self._path.append(self._path[-1] + float(np.linalg.norm(
                 kf.T_wc[:3, 3] - kfs[kf.id - 1].T_wc[:3, 3])))
         self.index.add(kf.id, kf.desc)
-        if self._job is not None:  # one correction at a time
-            return
         found = None
         for cand in self._candidates(kf):
             res = self._verify(kf, cand)
@@ -202,32 +197,33 @@ class LoopCloser:
 
     # ------------------------------------------------------------------------------------
     def _close(self, kf, cand, T_wq, assoc, n_inl, cm, cdeg):
-        mp = self.t.map
+        """Correct the map with the loop, then link the two places.
+
+        The correction is solved and applied before the next frame is tracked. Two orders
+        that look cheaper are both wrong: fusing first puts a covisibility edge between Q and
+        the old place into the pose graph, measured from the drifted poses, which fights the
+        loop edge; and solving in the background while tracking goes on places the frames in
+        between on the fused old points (the old place's frame) while their reference
+        keyframe is still in the drifted one, so the correction then moves them a second
+        time (living room: blocks of frames 0.14 m off after each loop)."""
         loop = Loop(kf.id, cand.id, rigid(inv_pose(cand.T_wc) @ T_wq), n_inl, cm, cdeg,
                     time.time())
         self.loops.append(loop)
-        # fuse: the query's matched features now see the old points; the two places are linked
-        m = np.flatnonzero(assoc >= 0)
-        old = kf.point_ids[m]
-        replaced = old[(old >= 0) & (old != assoc[m])]
-        mp.remove_points(replaced)
-        np.add.at(mp.n_obs, assoc[m], 1)
-        kf.point_ids[m] = assoc[m]
-        mp.update_covisibility(kf, [mp.keyframes[k] for k in {cand.id, *cand.covisible}])
+        t0 = time.perf_counter()
         snap = self._pose_graph_problem()
-        if self._pool is None:
-            self._apply(snap, _solve_pose_graph(snap))
-        else:
-            self._job = (snap, self._pool.submit(_solve_pose_graph, snap))
-
-    def poll(self, wait: bool = False) -> bool:
-        """Apply a finished pose-graph correction. Returns True when one was applied."""
-        if self._job is None or not (wait or self._job[1].done()):
-            return False
-        snap, fut = self._job
-        self._job = None
-        self._apply(snap, fut.result())
-        return True
+        self._apply(snap, _solve_pose_graph(snap))
+        self.pgo_seconds += time.perf_counter() - t0
+        # fuse: the query's matched features now see the old points (in the old place's
+        # frame, where the correction has just moved the query too)
+        mp = self.t.map
+        m = np.flatnonzero(assoc >= 0)
+        old_pts = assoc[m]
+        mine = kf.point_ids[m]
+        replaced = mine[(mine >= 0) & (mine != old_pts)]
+        mp.remove_points(replaced)
+        np.add.at(mp.n_obs, old_pts, 1)
+        kf.point_ids[m] = old_pts
+        mp.update_covisibility(kf, [mp.keyframes[k] for k in {cand.id, *cand.covisible}])
 
     def _pose_graph_problem(self):
         kfs = self.t.map.keyframes
@@ -250,10 +246,7 @@ class LoopCloser:
             return
         mp, kfs = self.t.map, self.t.map.keyframes
         old = snap["poses"]
-        n = len(old)
-        delta = [rigid(new_poses[k] @ inv_pose(old[k])) for k in range(n)]
-        # keyframes added since the snapshot follow the last one in it
-        delta += [delta[-1]] * (len(kfs) - n)
+        delta = [rigid(new_poses[k] @ inv_pose(old[k])) for k in range(len(old))]
         T_last_kf_before = kfs[-1].T_wc.copy()
         for k, kf in enumerate(kfs):
             kf.T_wc = rigid(delta[k] @ kf.T_wc)
@@ -267,7 +260,6 @@ class LoopCloser:
             self.t.last_good = self.t.T_last
 
     def finish(self):
-        self.poll(wait=True)
         self.index.poll(wait=True)
 
 

@@ -289,7 +289,7 @@ class Tracker:
         fl, ur, depth = self._frame_features(left, right, job)
         self._tree = None
         info = dict(frame=frame_idx, timestamp=ts, features=len(fl),
-                    stereo=int((depth > 0).sum()), keyframe=False, loop_corrected=False)
+                    stereo=int((depth > 0).sum()), keyframe=False)
         if self.state in (None, LOST):
             base = self.last_good if self.state == LOST else np.eye(4)
             if self._initialise(frame_idx, ts, fl, ur, depth, base):
@@ -339,10 +339,8 @@ class Tracker:
             info["pose"] = kf.T_wc.copy()
             if self.loop is not None:
                 n_loops = len(self.loop.loops)
-                pending = self.loop._job is not None
                 self.loop.on_keyframe(kf)
                 info["loop"] = len(self.loop.loops) > n_loops
-                info["loop_corrected"] = pending
                 info["pose"] = kf.T_wc.copy()  # a correction may have moved it
             info["keyframe"] = True
             assoc = kf.point_ids
