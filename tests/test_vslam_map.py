@@ -190,6 +190,32 @@ def test_global_bundle_adjustment_after_loops():
             assert all((k.T_wc == b).all() for k, b in zip(kfs, before))
 
 
+def test_frames_are_refitted_to_the_final_map():
+    """A frame's inlier observations, kept from tracking, place it on the map as it ends: a
+    guess 5 cm / 1 deg off comes back to the truth; too few surviving points, or a refit that
+    would move it implausibly far, leave it to its reference keyframe (None)."""
+    from vslam.map import Map
+    from vslam.tracking import Tracker, TrackerParams
+    rng = np.random.default_rng(7)
+    cam, Pw = _scene(rng, 200)
+    t = Tracker(cam, TrackerParams(loop_closing=False))
+    t.map = mp = Map()
+    ids = mp.add_points(Pw, np.zeros((len(Pw), 32), np.uint8), 0)
+    T_true = make_pose(Rotation.from_rotvec([0.02, 0.1, 0]).as_matrix(), [0.4, 0.05, 0.3])
+    uv, ur = _observe(cam, T_true, Pw, rng, noise=0.3)
+    obs = (ids.astype(np.int32), uv.astype(np.float32), ur.astype(np.float32),
+           np.zeros(len(ids), np.int8))
+    guess = make_pose(Rotation.from_rotvec([0, np.radians(1.0), 0]).as_matrix(),
+                      [0.05, 0, 0]) @ T_true
+    T = t.refit_frame(guess, obs)
+    assert T is not None and np.linalg.norm(T[:3, 3] - T_true[:3, 3]) < 0.005
+    far = T_true.copy()
+    far[:3, 3] += [0.5, 0, 0]
+    assert t.refit_frame(far, obs) is None  # would move it 0.5 m
+    mp.remove_points(ids[25:])
+    assert t.refit_frame(guess, obs) is None  # 25 of 200 points left
+
+
 def test_global_ba_leaves_out_what_would_make_it_indeterminate():
     """``drop_gross_outliers``: observations 20× over the outlier threshold, and monocular-only
     points whose rays barely diverge (a two-view point drifted out to 90 m), leave the problem;

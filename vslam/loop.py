@@ -1,6 +1,6 @@
 """Loop closing: place-recognition candidates, geometric verification, consistency over
 consecutive keyframes, a plausibility test against odometry drift, then a GTSAM pose graph of
-all keyframes (in a background thread: GTSAM releases the GIL) whose result moves every
+all keyframes, solved at once, whose result moves every
 keyframe, and every map point with its reference keyframe.
 
 Verification of a candidate keyframe C for the new keyframe Q: Q's features are matched by

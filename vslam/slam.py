@@ -12,7 +12,7 @@ from .fileio import atomic_dir, atomic_path, write_json, write_text
 from .geometry import inv_pose
 from .io.trajectory import Trajectory, format_kitti, format_tum
 from .io.mapfile import save_map
-from .tracking import Tracker, TrackerParams
+from .tracking import OK, Tracker, TrackerParams
 
 def write_ply(path: Path, xyz: np.ndarray) -> None:
     import open3d as o3d
@@ -29,7 +29,7 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
                             f"images and a baseline)")
     tracker = Tracker(seq.camera, params)
     n = len(seq) if max_frames is None else min(len(seq), max_frames)
-    rows, refs = [], []
+    rows, refs, obs = [], [], []
     bar = None
     if progress:
         from tqdm import tqdm
@@ -43,6 +43,8 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
             refs.append((ref.id, inv_pose(ref.T_wc) @ info["pose"]))
         else:
             refs.append(None)
+        obs.append(tracker.last_observations if info["state"] == OK and not info["keyframe"]
+                   else None)
         rows.append({k: v for k, v in info.items() if k != "pose"})
         if bar is not None:
             bar.update(1)
@@ -52,9 +54,11 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
     if bar is not None:
         bar.close()
     kfs = tracker.map.keyframes
-    # final poses: every frame follows its reference keyframe after local BA
+    # final poses: every frame follows its reference keyframe after local (and global) BA,
+    # then is refitted to its own observations of the final map
     poses, stamps, lost = [], [], []
     last = np.eye(4)
+    n_refit = 0
     for i, r in enumerate(refs):
         if r is None:
             lost.append(True)
@@ -62,6 +66,11 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
         else:
             lost.append(False)
             last = kfs[r[0]].T_wc @ r[1]
+            if obs[i] is not None and tracker.p.refit_frames:
+                T = tracker.refit_frame(last, obs[i])
+                if T is not None:
+                    last = T
+                    n_refit += 1
             poses.append(last)
         stamps.append(rows[i]["timestamp"])
     poses = np.stack(poses)
@@ -78,7 +87,7 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
                               T_match_query=lp.T_match_query.tolist()))
     summary = dict(frames=n, keyframes=len(kfs), map_points=int(tracker.map.alive.sum()),
                    two_view_points=tracker.n_triangulated, ba_held=tracker.n_ba_held,
-                   global_ba=tracker.global_ba_info,
+                   global_ba=tracker.global_ba_info, frames_refitted=n_refit,
                    loops=len(loops),
                    loop_rejections=dict(tracker.loop.rejected) if tracker.loop else None,
                    pose_graph_s=tracker.loop.pgo_seconds if tracker.loop else None,

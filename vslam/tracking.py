@@ -13,7 +13,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .features import ORBExtractor, ORBParams, hamming, stereo_match
-from .geometry import inv_pose, rigid
+from .geometry import inv_pose, rigid, rotation_angle
 from .map import KeyFrame, Map
 from .optimize import apply_ba, ba_problem, drop_gross_outliers, optimize_pose, solve_ba
 from .triangulate import TriangulationParams, triangulate_pair
@@ -86,6 +86,7 @@ class TrackerParams:
     triangulate: bool = True  # also points from pairs of keyframes (far texture); False =
     triangulation: object = None  # stereo points only. TriangulationParams (None = defaults)
     loop_closing: bool = True
+    refit_frames: bool = True  # after the run, every frame's pose refitted to the final map
     global_ba_iterations: int = 10  # after a run that closed loops: global BA (0 = none)
     global_ba_max_depth_baselines: float = 1000.0  # points further away are left out of it
     loop: object = None  # LoopParams (None = defaults)
@@ -125,6 +126,7 @@ class Tracker:
         self.n_triangulated = 0  # map points made from two keyframes
         self.n_ba_held = 0  # local BAs solved again with the weak pose prior
         self.global_ba_info = None  # what the final global BA did (see finish)
+        self.last_observations = None  # the last tracked frame's inliers (see refit_frame)
 
     # -----------------------------------------------------------------------------------------
     def _frame_features(self, left, right, job=None, fl=None):
@@ -326,6 +328,8 @@ class Tracker:
             info["time_s"] = time.perf_counter() - t0
             return info
         self.map.found[assoc[inl]] += 1
+        self.last_observations = (assoc[inl].astype(np.int32), fl.xy[inl].astype(np.float32),
+                                  ur[inl].astype(np.float32), fl.octave[inl].astype(np.int8))
         self.velocity = rigid(inv_pose(self.T_last) @ T)
         self.T_last = T
         self.last_good = T
@@ -508,6 +512,27 @@ class Tracker:
             self.loop.finish()
             if self.loop.loops and self.p.global_ba_iterations > 0:
                 self.global_ba_info = self._global_ba()
+
+    def refit_frame(self, T_guess, observations, min_inliers: int = 30, max_move_m: float = 0.2,
+                    max_move_deg: float = 3.0):
+        """A tracked frame's pose refitted to its inlier observations (``last_observations``
+        as it was after that frame) of the map as it is now, or None when too few of those
+        points survive or the refit moves the frame implausibly far from ``T_guess``.
+
+        After a run the frames that are not keyframes only follow their reference keyframe
+        with the relative pose measured when they were tracked; local and global BA have
+        moved the points since. Refitting makes every frame agree with the final map."""
+        ids, xy, ur, octave = observations
+        ok = self.map.alive[ids]
+        if ok.sum() < min_inliers:
+            return None
+        T, inl = optimize_pose(T_guess, self.map.xyz[ids[ok]], xy[ok].astype(np.float64),
+                               ur[ok].astype(np.float64), self.inv_sigma2[octave[ok]], self.cam)
+        D = inv_pose(T_guess) @ T
+        if (inl.sum() < min_inliers or np.linalg.norm(D[:3, 3]) > max_move_m
+                or np.degrees(rotation_angle(D[:3, :3])) > max_move_deg):
+            return None
+        return T
 
     def _global_ba(self) -> dict:
         """Every keyframe and map point together (keyframe 0 fixed): the pose graph moved
