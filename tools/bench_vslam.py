@@ -3,7 +3,9 @@
 
 For each sequence (a KITTI-layout folder; rendered ones are made with `vslam synth --kitti`):
 our mapper via the library, then, when ``--orb3-python`` and ``--vocab`` are given, ORB-SLAM3
-through ../shared/peers/run_orbslam3_kitti.py on the very same frames. Both trajectories are
+through ../shared/peers/run_orbslam3_kitti.py on the very same frames. Ours runs twice: as
+`vslam map` does by default (loop closing on, like ORB-SLAM3's full system) and as odometry
+(loop closing off). All trajectories are
 scored with vslam.metrics: ATE (SE3 alignment) and the KITTI devkit t_err / r_err over the
 given segment lengths. Speed is whole-run wall time per frame for us and ORB-SLAM3's per-frame
 ``vo_ms`` (its tracking call; its mapping threads run beside it) — quoted as a ratio.
@@ -24,6 +26,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 PEER = ROOT.parent / "shared" / "peers" / "run_orbslam3_kitti.py"
+
+
+# ours: `vslam map` as it runs by default (loop closing on, as ORB-SLAM3's full system has);
+# ours_odometry: loop closing off (the drift of tracking and local BA alone)
+SYSTEMS = ("ours", "ours_odometry", "orbslam3")
 
 
 def score(est, gt, lengths, n_frames=None):
@@ -50,7 +57,7 @@ def lap1_frames(seq_dir: Path):
     return None
 
 
-def run_ours(seq_dir: Path, lengths, max_frames=None):
+def run_ours(seq_dir: Path, lengths, loops: bool, max_frames=None):
     from vslam.io import open_sequence
     from vslam.io.trajectory import read_tum
     from vslam.slam import run_map
@@ -58,8 +65,7 @@ def run_ours(seq_dir: Path, lengths, max_frames=None):
     seq = open_sequence(seq_dir)
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     with tempfile.TemporaryDirectory() as tmp:
-        # odometry: loop closing off (ORB-SLAM3's loop closer stays on; see bench_loops)
-        s = run_map(seq, Path(tmp) / "out", TrackerParams(loop_closing=False),
+        s = run_map(seq, Path(tmp) / "out", TrackerParams(loop_closing=loops),
                     max_frames=max_frames, progress=False)
         est = read_tum(Path(tmp) / "out" / "trajectory.tum")
     gt = seq.ground_truth()
@@ -102,41 +108,52 @@ def main(argv=None) -> int:
     p.add_argument("--orb3-python", default=None, help="python of the ORB-SLAM3 venv (../orb3)")
     p.add_argument("--vocab", default=None, help="ORB vocabulary trained on OTHER sequences")
     p.add_argument("--out", default="bench_out")
+    p.add_argument("--modes", default="full,odometry",
+                   help="ours as `vslam map` runs it (full: loop closing on) and/or with loop "
+                        "closing off (odometry)")
     args = p.parse_args(argv)
+    modes = {dict(full="ours", odometry="ours_odometry")[m] for m in args.modes.split(",")}
     from vslam.fileio import write_json
     lengths = [float(x) for x in args.lengths.split(",")]
     rows = []
     for s in args.sequences:
         sd = Path(s)
-        row = dict(sequence=str(sd), ours=run_ours(sd, lengths))
+        row = dict(sequence=str(sd))
+        for name in SYSTEMS[:2]:
+            if name in modes:
+                row[name] = run_ours(sd, lengths, loops=name == "ours")
         if args.orb3_python and args.vocab:
             try:
                 row["orbslam3"] = run_orb3(sd, args.orb3_python, args.vocab, lengths)
-                row["speed_ratio_ours_over_orb3"] = (row["ours"]["ms_per_frame"]
-                                                     / row["orbslam3"]["ms_per_frame"])
+                for name in SYSTEMS[:2]:
+                    if name in row:
+                        row[f"speed_ratio_{name}_over_orb3"] = (
+                            row[name]["ms_per_frame"] / row["orbslam3"]["ms_per_frame"])
             except (subprocess.SubprocessError, OSError) as e:
                 row["orbslam3"] = dict(error=str(e)[:300])
         rows.append(row)
-    print(f"{'sequence':<32} {'system':<9} {'ATE m':>7} {'t_err %':>8} {'r_err d/m':>10} "
+    print(f"{'sequence':<32} {'system':<13} {'ATE m':>7} {'t_err %':>8} {'r_err d/m':>10} "
           f"{'ms/frame':>9} {'lost':>5}")
     for r in rows:
-        for name in ("ours", "orbslam3"):
+        for name in SYSTEMS:
             m = r.get(name)
             if not m or "error" in m:
                 if m:
-                    print(f"{Path(r['sequence']).name:<32} {name:<9} error: {m['error'][:60]}")
+                    print(f"{Path(r['sequence']).name:<32} {name:<13} error: {m['error'][:60]}")
                 continue
-            print(f"{Path(r['sequence']).name:<32} {name:<9} {m['ate_m']:>7.3f} "
+            print(f"{Path(r['sequence']).name:<32} {name:<13} {m['ate_m']:>7.3f} "
                   f"{m['t_err_percent']:>8.3f} {m['r_err_deg_per_m']:>10.4f} "
                   f"{m['ms_per_frame']:>9.1f} {m.get('lost', 0):>5}")
-        for name in ("ours", "orbslam3"):
+        for name in SYSTEMS:
             m = r.get(name) or {}
             if "lap1" in m:
                 x = m["lap1"]
-                print(f"{'  lap 1':<32} {name:<9} {x['ate_m']:>7.3f} {x['t_err_percent']:>8.3f} "
+                print(f"{'  lap 1':<32} {name:<13} {x['ate_m']:>7.3f} {x['t_err_percent']:>8.3f} "
                       f"{x['r_err_deg_per_m']:>10.4f}")
-        if "speed_ratio_ours_over_orb3" in r:
-            print(f"{'':<32} ratio ours/ORB-SLAM3 per frame: {r['speed_ratio_ours_over_orb3']:.2f}")
+        for name in SYSTEMS[:2]:
+            if f"speed_ratio_{name}_over_orb3" in r:
+                print(f"{'':<32} ratio {name}/ORB-SLAM3 per frame: "
+                      f"{r[f'speed_ratio_{name}_over_orb3']:.2f}")
     write_json(Path(args.out) / "bench_vslam.json", dict(benchmark="bench_vslam", lengths=lengths,
                                                          results=rows))
     print(f"wrote {Path(args.out) / 'bench_vslam.json'}")
