@@ -92,6 +92,47 @@ def test_stereo_matching_refuses_repeated_texture():
     assert gross(1.0)[1] > 0.15
 
 
+def test_stereo_matching_refuses_occlusion_boundaries():
+    """A textured box (disparity 8) in front of a textured wall (disparity 5), noise 3 grey
+    levels. Corners on the box's right edge see the box in one half of the SAD window and the
+    wall in the other: no single disparity fits them, and most are refused; inside the box and
+    on the wall the disparities come out right. Without the half-window check every edge
+    corner is kept, at the box's disparity."""
+    import cv2
+    from vslam.features import Features
+    rng = np.random.default_rng(3)
+    H, W, d_bg, d_fg = 160, 240, 5, 8
+
+    def texture():
+        return cv2.GaussianBlur(rng.uniform(0, 255, (H, W + 20)).astype(np.float32), (0, 0), 1.2)
+    bg, fg = texture(), texture()
+    x0, x1, y0, y1 = 90, 150, 40, 120  # the box in the left image
+    left, right = bg[:, :W].copy(), bg[:, d_bg:W + d_bg].copy()
+    left[y0:y1, x0:x1] = fg[y0:y1, x0:x1]
+    right[y0:y1, x0 - d_fg:x1 - d_fg] = fg[y0:y1, x0:x1]
+    left, right = (np.clip(im + rng.normal(0, 3, im.shape), 0, 255).astype(np.uint8)
+                   for im in (left, right))
+    ys = np.arange(y0 + 10, y1 - 10, 8, dtype=np.float32)
+    groups = dict(wall=(40.0, d_bg), box=(120.0, d_fg), edge=(float(x1 - 1), d_fg))
+    xy = np.concatenate([np.stack([np.full_like(ys, x), ys], 1) for x, _ in groups.values()])
+    disp = np.repeat(np.array([dd for _, dd in groups.values()], np.float32), len(ys))
+    desc = rng.integers(0, 256, (len(xy), 32), dtype=np.uint8)
+    oct0 = np.zeros(len(xy), np.int32)
+    L = Features(xy, oct0, desc)
+    R = Features(xy - np.stack([disp, 0 * disp], 1), oct0, desc)
+    scales = np.ones(8, np.float32)
+    part = {k: slice(i * len(ys), (i + 1) * len(ys)) for i, k in enumerate(groups)}
+    ur, _ = stereo_match(L, R, left, right, 100.0, scales)
+    for k in ("wall", "box"):
+        m = ur[part[k]] >= 0
+        assert m.mean() > 0.8
+        err = np.abs(xy[part[k], 0][m] - ur[part[k]][m] - groups[k][1])
+        assert np.median(err) < 0.2 and err.max() < 0.6
+    assert (ur[part["edge"]] >= 0).mean() < 0.3
+    ur_all, _ = stereo_match(L, R, left, right, 100.0, scales, max_half_spread=None)
+    assert (ur_all[part["edge"]] >= 0).mean() > 0.8
+
+
 def _scene(rng, n=400):
     from vslam.camera import StereoCamera
     cam = StereoCamera(400, 400, 320, 240, 640, 480, baseline=0.12)

@@ -4,7 +4,8 @@ Extraction follows ORB-SLAM's idea (not its code): FAST corners over a scale pyr
 with a low threshold), then a spatial grid keeps the strongest corners of every cell, so there are
 no empty regions and no clumps. Stereo matching takes, for each left feature, the best descriptor
 match among right features in the same row band with a plausible disparity, then refines the
-disparity to sub-pixel by SAD block matching of an 11×11 window and a parabola fit.
+disparity to sub-pixel by SAD block matching of an 11×11 window and a parabola fit, and drops
+matches whose half windows disagree (occlusion boundaries).
 Everything is vectorised over features.
 """
 from __future__ import annotations
@@ -99,8 +100,16 @@ class ORBExtractor:
 
 def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_img: np.ndarray,
                  bf: float, scales: np.ndarray, max_dist: int = 64, min_depth: float = 0.1,
-                 max_cands: int = 48, ratio: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
-    """Right-image x (``ur``) and depth for each left feature; -1 and 0 where unmatched."""
+                 max_cands: int = 48, ratio: float = 0.8,
+                 max_half_spread: int | None = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Right-image x (``ur``) and depth for each left feature; -1 and 0 where unmatched.
+
+    ``max_half_spread``: the four half windows (left, right, top and bottom 11×6 halves of the
+    SAD window) must put their own best offsets within this many pixels of each other (None:
+    no check). Where a window straddles an occlusion boundary the halves see different
+    depths: such corners (T-junctions of a foreground edge over a background one) are no
+    fixed 3D point; tracked as one, they slide and shrink the estimated motion (lap-1 scale
+    measured on rendered worlds: 1.2 % short in the living room, 2.1 % in the office)."""
     n = len(left)
     ur = np.full(n, -1.0, np.float32)
     depth = np.zeros(n, np.float32)
@@ -152,9 +161,17 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
     strip = Ri[yi[:, None, None] + dy[None, :, None], xr[:, None, None] + sx[None, None, :]]
     # SAD of the centre-normalised windows (ORB-SLAM's illumination rule) at 2L+1 offsets
     sad = np.empty((len(good), 2 * L + 1), np.int32)
+    halves = np.empty((4, len(good), 2 * L + 1), np.int32)  # left, right, top, bottom
     for k in range(2 * L + 1):
         win = strip[:, :, k:k + 2 * w + 1] - strip[:, w:w + 1, k + w:k + w + 1]
-        sad[:, k] = np.abs(patch - win).sum(axis=(1, 2), dtype=np.int32)
+        ad = np.abs(patch - win)
+        cs = ad.sum(axis=1, dtype=np.int32)  # per column
+        rs = ad.sum(axis=2, dtype=np.int32)  # per row
+        halves[0, :, k] = cs[:, :w + 1].sum(1)
+        halves[1, :, k] = cs[:, w:].sum(1)
+        halves[2, :, k] = rs[:, :w + 1].sum(1)
+        halves[3, :, k] = rs[:, w:].sum(1)
+        sad[:, k] = cs.sum(1)
     kbest = sad.argmin(1)
     interior = (kbest > 0) & (kbest < 2 * L)
     kb = np.clip(kbest, 1, 2 * L - 1)
@@ -171,6 +188,9 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
     cost = sad[r, kbest]
     if valid.any():
         valid &= cost <= 2.1 * np.median(cost[valid])
+    if max_half_spread is not None:  # occlusion boundaries
+        hb = halves.argmin(2)
+        valid &= np.maximum(np.abs(hb[0] - hb[1]), np.abs(hb[2] - hb[3])) <= max_half_spread
     g = good[valid]
     ur[g] = x_right[valid]
     depth[g] = bf / dsp[valid]

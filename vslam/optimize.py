@@ -256,11 +256,13 @@ def drop_gross_outliers(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
 
 
 def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
-             iterations: int = 8, pose_prior: tuple | None = None) -> BAResult | None:
+             iterations: int = 8, pose_prior: tuple | None = None,
+             relative_tol: float = 1e-5) -> BAResult | None:
     """GTSAM Levenberg–Marquardt on stereo (and mono) reprojection factors under a Huber kernel;
     afterwards observations with chi² over the 95 % threshold are reported as outliers.
     ``pose_prior`` (degrees, metres, max turn degrees): a solve that turns a free keyframe by
     more than max turn is done again with a weak prior of those sigmas on the free poses.
+    ``relative_tol``: LM stops when an iteration lowers the error by less than this fraction.
     Touches nothing but ``prob`` (GTSAM releases the GIL while it optimises)."""
     import gtsam
     from gtsam.symbol_shorthand import L, X
@@ -292,6 +294,7 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
                                                            X(k), L(p), Km))
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(iterations)
+    params.setRelativeErrorTol(relative_tol)
     params.setOrderingType("METIS")  # measured: 30 % faster than COLAMD on far-point-rich windows
     try:
         optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)

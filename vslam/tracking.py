@@ -57,6 +57,9 @@ class TrackerParams:
     oversample: float = 2.0
     stereo_ratio: float = 0.8  # a stereo match must beat any other on its row by this ratio
     # (repeated texture: 1.0 let book spines match their neighbours; lap-1 ATE 0.23 -> 0.10 m)
+    stereo_half_spread: int | None = 1  # occlusion-boundary check (features.stereo_match).
+    # Lap-1 ATE off / 1 / 0 px: living room 0.041 / 0.043 / 0.017 m, office 0.175 / 0.098 /
+    # 0.216, KITTI seq1_51 0.085 / 0.069 / 0.122
     th_depth_baselines: float = 40.0  # "close" points: depth below this many baselines
     stereo_factor_baselines: float = 40.0  # local BA: observations further than this many
     # baselines are monocular factors: a fraction of a pixel of disparity error is a large
@@ -75,6 +78,10 @@ class TrackerParams:
     min_inliers: int = 20
     local_keyframes: int = 12  # keyframes whose points form the local map
     ba_window: int = 7  # keyframes optimised in local BA (their other observers are held fixed)
+    ba_relative_tol: float = 1e-3  # local BA stops when an LM iteration gains less than this
+    # fraction of the error (GTSAM's default 1e-5 ran all 8 iterations for the last 0.1 %):
+    # KITTI seq1_51 6.3 -> 3.8 iterations, 223 -> 164 ms/frame, ATE 0.0855 -> 0.085 m;
+    # living room lap-1 ATE 0.047 -> 0.041 m
     ba_fixed: int = 10  # at most this many fixed observer keyframes
     max_new_points: int = 800
     min_new_points: int = 100  # fewer close ones: the nearest far ones make up this many ...
@@ -139,7 +146,8 @@ class Tracker:
             fl = self.extract(left)
             fr = job.result()
         ur, depth = stereo_match(fl, fr, left, right, self.cam.bf, self.extract.scales,
-                                 ratio=self.p.stereo_ratio)
+                                 ratio=self.p.stereo_ratio,
+                                 max_half_spread=self.p.stereo_half_spread)
         return fl, ur, depth
 
     def _new_keyframe(self, frame_idx, ts, T_wc, fl, ur, depth, point_ids, all_close=False):
@@ -441,7 +449,7 @@ class Tracker:
             return
         args = (prob, self.cam, self.inv_sigma2, 8,
                 (self.p.ba_pose_prior_deg, self.p.ba_pose_prior_m, self.p.ba_max_turn_deg)
-                if self.p.ba_pose_prior_deg > 0 else None)
+                if self.p.ba_pose_prior_deg > 0 else None, self.p.ba_relative_tol)
         job = self._ba_pool.submit(solve_ba, *args) if self._ba_pool is not None else None
         self._ba = (prob, job, kf.id)
         if job is None:
