@@ -42,7 +42,8 @@ def test_loop_closed_on_the_second_lap(two_laps, tmp_path):
     0.3 m and 5° of ground truth — bench_loops' definition; the worst measured here is 0.12 m /
     2.6°, at 320×240 and 10 cm per frame), and the trajectory's ATE after closing is well below
     the no-loop drift (0.200 m measured on this sequence without loop closing; 0.075 m with).
-    Results do not depend on thread timing (background work is joined at keyframes)."""
+    Results do not depend on thread timing (background vocabulary training is joined at
+    keyframes)."""
     from vslam.slam import run_map
     seq = open_sequence(two_laps)
     s = run_map(seq, tmp_path / "m", progress=False)

@@ -37,6 +37,8 @@ class LoopParams:
     min_inliers: int = 50
     min_cells: int = 6  # inliers must cover this many cells of a 4×4 image grid
     consistency: int = 2  # consecutive keyframes that verify with agreeing corrections
+    neighbour_checks: int = 2  # ... counting the query's previous covisible keyframes,
+    # verified against the same place when the loop is found
     agree_m: float = 0.15
     agree_deg: float = 3.0
     drift_m: float = 0.3  # allowed correction: drift_m + drift_per_m · path between C and Q
@@ -109,10 +111,34 @@ class LoopCloser:
         agree = [s for s in self._streak if kf.id - s[0] <= 2 and self._agrees(s[2], C)]
         self._streak = agree + [(kf.id, cand.id, C)]
         if len(self._streak) < self.p.consistency:
+            self._streak += self._neighbours_agreeing(kf, cand, C,
+                                                      self.p.consistency - len(self._streak))
+        if len(self._streak) < self.p.consistency:
             self.rejected["consistency"] += 1
             return
         self._streak = []
         self._close(kf, cand, T_wq, assoc, n_inl, cm, cdeg)
+
+    def _neighbours_agreeing(self, kf, cand, C, need):
+        """ORB-SLAM3's shortcut to consistency: the query's best-connected earlier keyframes,
+        already in the map, verified against the same old place, must give corrections that
+        agree with C (rather than waiting for the next keyframes, which may never come: a
+        run that ends right at the revisit). Returns up to ``need`` agreeing entries."""
+        out = []
+        mp = self.t.map
+        done = {s[0] for s in self._streak}
+        nbs = sorted((k for k in kf.covisible if kf.id - 3 <= k < kf.id and k not in done),
+                     key=lambda k: -kf.covisible[k])[:self.p.neighbour_checks]
+        for k in nbs:
+            nb = mp.keyframes[k]
+            saved = dict(self.rejected)
+            res = self._verify(nb, cand)
+            self.rejected = saved  # these checks are not candidates of their own
+            if res is not None and self._agrees(rigid(res[0] @ inv_pose(nb.T_wc)), C):
+                out.append((k, cand.id, C))
+                if len(out) >= need:
+                    break
+        return out
 
     def _agrees(self, C1, C2, m=None, deg=None):
         D = inv_pose(C1) @ C2
