@@ -28,8 +28,9 @@ sys.path.insert(0, str(ROOT))
 PEER = ROOT.parent / "shared" / "peers" / "run_orbslam3_kitti.py"
 
 
-# ours: `vslam map` as it runs by default (loop closing on, as ORB-SLAM3's full system has);
-# ours_odometry: loop closing off (the drift of tracking and local BA alone)
+# --modes: our row name and whether loop closing is on. full: `vslam map` as it runs by
+# default (as ORB-SLAM3's full system does); odometry: the drift of tracking and local BA alone
+OURS = {"full": ("ours", True), "odometry": ("ours_odometry", False)}
 SYSTEMS = ("ours", "ours_odometry", "orbslam3")
 
 
@@ -112,23 +113,25 @@ def main(argv=None) -> int:
                    help="ours as `vslam map` runs it (full: loop closing on) and/or with loop "
                         "closing off (odometry)")
     args = p.parse_args(argv)
-    modes = {dict(full="ours", odometry="ours_odometry")[m] for m in args.modes.split(",")}
+    modes = args.modes.split(",")
+    if not set(modes) <= set(OURS):
+        p.error(f"--modes: choose from {', '.join(OURS)}")
     from vslam.fileio import write_json
     lengths = [float(x) for x in args.lengths.split(",")]
     rows = []
     for s in args.sequences:
         sd = Path(s)
         row = dict(sequence=str(sd))
-        for name in SYSTEMS[:2]:
-            if name in modes:
-                row[name] = run_ours(sd, lengths, loops=name == "ours")
+        ours = [OURS[m][0] for m in modes]
+        for m in modes:
+            name, loops = OURS[m]
+            row[name] = run_ours(sd, lengths, loops=loops)
         if args.orb3_python and args.vocab:
             try:
                 row["orbslam3"] = run_orb3(sd, args.orb3_python, args.vocab, lengths)
-                for name in SYSTEMS[:2]:
-                    if name in row:
-                        row[f"speed_ratio_{name}_over_orb3"] = (
-                            row[name]["ms_per_frame"] / row["orbslam3"]["ms_per_frame"])
+                for name in ours:
+                    row[f"speed_ratio_{name}_over_orb3"] = (
+                        row[name]["ms_per_frame"] / row["orbslam3"]["ms_per_frame"])
             except (subprocess.SubprocessError, OSError) as e:
                 row["orbslam3"] = dict(error=str(e)[:300])
         rows.append(row)
@@ -150,7 +153,7 @@ def main(argv=None) -> int:
                 x = m["lap1"]
                 print(f"{'  lap 1':<32} {name:<13} {x['ate_m']:>7.3f} {x['t_err_percent']:>8.3f} "
                       f"{x['r_err_deg_per_m']:>10.4f}")
-        for name in SYSTEMS[:2]:
+        for name in SYSTEMS:
             if f"speed_ratio_{name}_over_orb3" in r:
                 print(f"{'':<32} ratio {name}/ORB-SLAM3 per frame: "
                       f"{r[f'speed_ratio_{name}_over_orb3']:.2f}")

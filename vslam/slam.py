@@ -12,7 +12,7 @@ from .fileio import atomic_dir, atomic_path, write_json, write_text
 from .geometry import inv_pose
 from .io.trajectory import Trajectory, format_kitti, format_tum
 from .io.mapfile import save_map
-from .tracking import OK, Tracker, TrackerParams
+from .tracking import Tracker, TrackerParams
 
 def write_ply(path: Path, xyz: np.ndarray) -> None:
     import open3d as o3d
@@ -29,7 +29,7 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
                             f"images and a baseline)")
     tracker = Tracker(seq.camera, params)
     n = len(seq) if max_frames is None else min(len(seq), max_frames)
-    rows, refs, obs = [], [], []
+    rows, refs = [], []
     bar = None
     if progress:
         from tqdm import tqdm
@@ -40,11 +40,11 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
         kfs = tracker.map.keyframes
         if info["pose"] is not None and kfs:
             ref = kfs[-1]
-            refs.append((ref.id, inv_pose(ref.T_wc) @ info["pose"]))
+            # (reference keyframe, pose relative to it, inliers to refit a non-keyframe with)
+            refs.append((ref.id, inv_pose(ref.T_wc) @ info["pose"],
+                         None if info["keyframe"] else tracker.last_observations))
         else:
             refs.append(None)
-        obs.append(tracker.last_observations if info["state"] == OK and not info["keyframe"]
-                   else None)
         rows.append({k: v for k, v in info.items() if k != "pose"})
         if bar is not None:
             bar.update(1)
@@ -65,9 +65,10 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
             poses.append(last)
         else:
             lost.append(False)
-            last = kfs[r[0]].T_wc @ r[1]
-            if obs[i] is not None and tracker.p.refit_frames:
-                T = tracker.refit_frame(last, obs[i])
+            ref_id, rel, obs = r
+            last = kfs[ref_id].T_wc @ rel
+            if obs is not None and tracker.p.refit_frames:
+                T = tracker.refit_frame(last, obs)
                 if T is not None:
                     last = T
                     n_refit += 1
