@@ -422,3 +422,22 @@ def test_map_command_refuses_a_single_camera(tmp_path, capsys):
     rc = main(["map", str(seq), "--out", str(tmp_path / "o"), "--quiet"])
     assert rc == 2 and "needs a stereo sequence" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_map_frame_from_ground_truth_that_starts_late():
+    """The map's frame in the world is fitted by timestamp: ground truth that covers only some
+    frames (EuRoC's starts after the images do) neither crashes nor pairs the wrong poses."""
+    from types import SimpleNamespace
+
+    from vslam.io.trajectory import Trajectory
+    from vslam.slam import _map_in_world
+    rng = np.random.default_rng(0)
+    A = make_pose(Rotation.from_rotvec([0.1, -0.2, 0.3]).as_matrix(), [1.0, 2.0, -0.5])
+    stamps = np.arange(40) * 0.05
+    truth = [make_pose(Rotation.from_rotvec(rng.normal(0, 0.2, 3)).as_matrix(),
+                       rng.normal(0, 2.0, 3)) for _ in stamps]
+    kfs = [SimpleNamespace(frame=i, timestamp=stamps[i], T_wc=inv_pose(A) @ truth[i])
+           for i in range(0, 40, 3)]
+    gt = Trajectory(stamps[10:], np.stack(truth[10:]))  # nothing for the first 10 frames
+    seq = SimpleNamespace(ground_truth=lambda: gt, T_world_gt=np.eye(4))
+    assert np.allclose(np.array(_map_in_world(seq, kfs)), A, atol=1e-9)

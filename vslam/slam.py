@@ -124,12 +124,16 @@ def _map_in_world(seq, kfs):
     """The map frame in the sequence's world frame, when ground truth exists: the SE3 that best
     aligns the keyframes to their ground truth (so later runs are compared with the map as
     built, its drift spread rather than piled up at the end). None without ground truth."""
-    from .metrics import umeyama
+    from .metrics import associate, umeyama
     gt = seq.ground_truth()
     if gt is None or len(kfs) < 3:
         return None
-    G = gt.poses[[k.frame for k in kfs]]
-    P = np.stack([k.T_wc[:3, 3] for k in kfs])
+    # by timestamp: ground truth need not have a pose for every frame (EuRoC's starts later)
+    ik, ig = associate(np.array([k.timestamp for k in kfs]), gt.timestamps, 0.01)
+    if len(ik) < 3:
+        return None
+    G = gt.poses[ig]
+    P = np.stack([kfs[i].T_wc[:3, 3] for i in ik])
     try:
         R, t, _ = umeyama(P, G[:, :3, 3])
     except Exception:  # noqa: BLE001 - degenerate (all keyframes in one spot)
