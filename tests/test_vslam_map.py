@@ -441,3 +441,42 @@ def test_map_frame_from_ground_truth_that_starts_late():
     gt = Trajectory(stamps[10:], np.stack(truth[10:]))  # nothing for the first 10 frames
     seq = SimpleNamespace(ground_truth=lambda: gt, T_world_gt=np.eye(4))
     assert np.allclose(np.array(_map_in_world(seq, kfs)), A, atol=1e-9)
+
+
+def test_fusion_merges_duplicates_and_adds_observations():
+    """``Tracker.fuse_points`` (ORB-SLAM's fuse, used when a loop joins two places): projected
+    into a keyframe, a point takes a free feature that shows it (one more observation) and
+    replaces the keyframe's own duplicate of it everywhere (a third keyframe that saw the
+    duplicate follows); a feature whose descriptor differs is left alone."""
+    from vslam.map import Map
+    from vslam.tracking import Tracker, TrackerParams
+    rng = np.random.default_rng(11)
+    cam, Pw = _scene(rng, 200)
+    t = Tracker(cam, TrackerParams(loop_closing=False))
+    t.map = mp = Map()
+    desc = rng.integers(0, 256, (len(Pw), 32), dtype=np.uint8)
+    a = mp.add_points(Pw, desc, 0)
+    dup = mp.add_points(Pw[:60] + rng.normal(0, 0.01, (60, 3)), desc[:60], 1)
+    poses = [np.eye(4), make_pose(np.eye(3), [0.2, 0, 0.1]), make_pose(np.eye(3), [0.4, 0, 0])]
+    kfs = []
+    for k, T in enumerate(poses):
+        uv, ur = _observe(cam, T, Pw, rng, noise=0.3)
+        ids = a.copy()
+        if k > 0:
+            ids[:60] = dup
+        if k == 1:
+            ids[60:120] = -1
+        kf = _keyframe(mp, k, T, uv, ur, ids)
+        kf.desc = desc.copy()
+        kfs.append(kf)
+    kfs[1].desc[100:120] = rng.integers(0, 256, (20, 32), dtype=np.uint8)  # other corners
+    added, merged = t.fuse_points([kfs[1]], a, keep_given=True)
+    ids = kfs[1].point_ids
+    took = ids[:60] == a[:60]  # a few corners lie outside the image or crowd each other
+    assert merged == took.sum() >= 54 and (took | (ids[:60] == dup)).all()
+    got = ids[60:100] == a[60:100]
+    assert added == got.sum() >= 36 and (got | (ids[60:100] == -1)).all()
+    assert (ids[100:120] == -1).all()
+    assert (kfs[2].point_ids[:60][took] == a[:60][took]).all()  # followed the merge
+    assert not mp.alive[dup[took]].any() and (mp.resolve(dup[took]) == a[:60][took]).all()
+    assert (mp.n_obs[a[:60][took]] == 3).all()

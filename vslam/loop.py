@@ -51,6 +51,10 @@ class LoopParams:
     self_deg: float = 2.0  # agree this well with its stored pose (measured on the corridor:
     # up to 0.06 m / 1.1° where the refit makes the loop 10× more accurate; 3.5° where neither
     # pose gives a loop within 3° of the truth)
+    fuse_neighbours: int = 0  # the old place's points also fused into this many of the
+    # query's recent neighbours (ORB-SLAM's search and fuse; 0 = the query's matched features
+    # only). 3 laps with loops, 0 / 10: living room 0.0131 / 0.0124 m, corridor 0.0229 /
+    # 0.0304 (pose graphs 164 / 227 s): off
     covis_edges: int = 100  # covisibility edges between keyframes sharing this many points
 
 
@@ -81,6 +85,8 @@ class LoopCloser:
         self.loops: list[Loop] = []
         self.rejected = dict(consistency=0, drift=0, geometry=0, inconsistent=0)
         self._streak = []  # recent verified (query, match, correction)
+        self.fused = 0  # observations added by loop fusion
+        self.merged = 0  # points merged by it
         self.pgo_seconds = 0.0  # time spent solving and applying pose graphs
         self._path = [0.0]  # cumulative keyframe path length
 
@@ -245,11 +251,28 @@ class LoopCloser:
         m = np.flatnonzero(assoc >= 0)
         old_pts = assoc[m]
         mine = kf.point_ids[m]
-        replaced = mine[(mine >= 0) & (mine != old_pts)]
-        mp.remove_points(replaced)
-        np.add.at(mp.n_obs, old_pts, 1)
+        had = (mine >= 0) & mp.alive[np.maximum(mine, 0)]
+        dup = had & (mine != old_pts)  # Q's own point for an old one: merged into it, so
+        mp.replaced[mine[dup]] = old_pts[dup]  # the other keyframes that see it follow
+        mp.alive[mine[dup]] = False
+        np.add.at(mp.n_obs, old_pts[dup], mp.n_obs[mine[dup]] - 1)
+        np.add.at(mp.n_obs, old_pts[~had], 1)
         kf.point_ids[m] = old_pts
-        mp.update_covisibility(kf, [mp.keyframes[k] for k in {cand.id, *cand.covisible}])
+        self.t._apply_merges()
+        old_group = [mp.keyframes[k] for k in {cand.id, *cand.covisible}]
+        if self.p.fuse_neighbours > 0:
+            # ORB-SLAM's search and fuse: the old place's points replace their duplicates in
+            # the query's recent neighbours too (both places' points now sit in one frame)
+            old_ids = {g.id for g in old_group}
+            recent = [mp.keyframes[k] for k in sorted(kf.covisible, key=lambda k: -kf.covisible[k])
+                      if k not in old_ids and k > kf.id - self.p.min_kf_gap]
+            targets = [kf] + recent[:self.p.fuse_neighbours]
+            a, n = self.t.fuse_points(targets, mp.points_of(old_group), keep_given=True)
+            self.fused += a
+            self.merged += n
+            for k in targets[1:]:
+                mp.update_covisibility(k, old_group)
+        mp.update_covisibility(kf, old_group)
 
     def _pose_graph_problem(self):
         kfs = self.t.map.keyframes

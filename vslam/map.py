@@ -32,6 +32,7 @@ class Map:
         self.visible = np.zeros(capacity, np.int32)
         self.found = np.zeros(capacity, np.int32)
         self.first_kf = np.zeros(capacity, np.int32)
+        self.replaced = np.full(capacity, -1, np.int64)  # merged duplicate -> the point kept
         self.n_points = 0
         self.keyframes: list[KeyFrame] = []
 
@@ -40,9 +41,10 @@ class Map:
         if need <= cap:
             return
         new = max(need, 2 * cap)
-        for name in ("xyz", "desc", "alive", "n_obs", "visible", "found", "first_kf"):
+        for name in ("xyz", "desc", "alive", "n_obs", "visible", "found", "first_kf",
+                     "replaced"):
             a = getattr(self, name)
-            b = np.zeros((new,) + a.shape[1:], a.dtype)
+            b = np.full((new,) + a.shape[1:], -1 if name == "replaced" else 0, a.dtype)
             b[:cap] = a
             setattr(self, name, b)
 
@@ -59,6 +61,18 @@ class Map:
         self.first_kf[ids] = kf_id
         self.n_points += n
         return ids
+
+    def resolve(self, ids: np.ndarray) -> np.ndarray:
+        """Point ids with merged duplicates replaced by the point they were merged into
+        (negative ids stay as they are)."""
+        ids = np.array(ids, dtype=np.int64, copy=True)
+        while True:
+            m = np.flatnonzero(ids >= 0)
+            r = self.replaced[ids[m]]
+            go = r >= 0
+            if not go.any():
+                return ids
+            ids[m[go]] = r[go]
 
     def add_keyframe(self, kf: KeyFrame) -> None:
         self.keyframes.append(kf)

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .features import ORBExtractor, ORBParams, hamming, stereo_match
+from .features import Features, ORBExtractor, ORBParams, hamming, stereo_match
 from .geometry import inv_pose, rigid, rotation_angle
 from .map import KeyFrame, Map
 from .optimize import apply_ba, ba_problem, drop_gross_outliers, optimize_pose, solve_ba
@@ -92,9 +92,23 @@ class TrackerParams:
     keyframe_max_gap_s: float = 1.0
     triangulate: bool = True  # also points from pairs of keyframes (far texture); False =
     triangulation: object = None  # stereo points only. TriangulationParams (None = defaults)
+    fuse_neighbours: int = 0  # local mapping fuses the new keyframe with this many covisible
+    # ones (ORB-SLAM's search in neighbours; 0 = off). Measured lap-1 ATE off / 10: living
+    # room 0.043 / 0.027 m, corridor 0.309 / 0.272 (162 -> 298 keyframes), office 0.098 /
+    # 0.153, KITTI seq1_51 0.069 / 0.109 (merges alone 0.133 / 0.093, added observations
+    # alone 0.154 / 0.108): no consistent gain, so off; loops fuse their two places anyway
+    fuse_radius: float = 3.0  # pixels at the feature's level
+    fuse_max_hamming: int = 50
+    covis_local: bool = False  # a new keyframe's covisibility also looked up among the
+    # previous keyframe's covisible ones (old places it tracked), not only the last 30. 3 laps
+    # with loops, off / on: living room 0.0131 / 0.0161 m (69 / 13 loops), corridor 0.0229 /
+    # 0.0255 (270 / 16 loops, pose graphs 164 / 11 s): off
     loop_closing: bool = True
     refit_frames: bool = True  # after the run, every frame's pose refitted to the final map
     global_ba_iterations: int = 10  # after a run that closed loops: global BA (0 = none)
+    global_ba_rounds: int = 2  # global BA again after its outliers are removed (the
+    # observations left out as gross outliers are looked at again too). Corridor 3 laps,
+    # keyframe ATE after round 1 / 2 / 3: 0.0254 / 0.0208 / 0.0194 m (10, 8, 5 iterations)
     global_ba_max_depth_baselines: float = 1000.0  # points further away are left out of it
     loop: object = None  # LoopParams (None = defaults)
     async_mapping: bool = False  # local BA in a background thread (on 2 cores: no faster, and not deterministic)
@@ -132,6 +146,8 @@ class Tracker:
         self.last_frame = None  # (features, point id per feature) of the last tracked frame
         self.n_triangulated = 0  # map points made from two keyframes
         self.n_ba_held = 0  # local BAs solved again with the weak pose prior
+        self.n_fused_obs = 0  # observations added by fusion with neighbour keyframes
+        self.n_merged = 0  # duplicate points merged by it
         self.global_ba_info = None  # what the final global BA did (see finish)
         self.last_observations = None  # the last tracked frame's inliers (see refit_frame)
 
@@ -176,8 +192,10 @@ class Tracker:
             ids = mp.add_points(Pw, fl.desc[cand], kf.id)
             kf.point_ids[cand] = ids
         mp.add_keyframe(kf)
-        recent = mp.keyframes[-30:]
-        mp.update_covisibility(kf, recent)
+        cands = {k.id for k in mp.keyframes[-30:]}
+        if self.p.covis_local and len(mp.keyframes) > 1:
+            cands |= set(mp.keyframes[-2].covisible)  # the local map it tracked, old or new
+        mp.update_covisibility(kf, [mp.keyframes[k] for k in sorted(cands)])
         return kf
 
     def _local_keyframes(self):
@@ -191,7 +209,7 @@ class Tracker:
         return [kfs[i] for i in sorted(chosen)]
 
     def _search_projection(self, T_wc, fl, ur, pt_ids, pt_desc, radius, taken=None,
-                           pt_octave=None):
+                           pt_octave=None, max_hamming=None, ratio=None, count_visible=True):
         """Match map points to the frame's features by projection from a pose guess.
 
         A point may take a feature within ``radius`` · scale pixels (the scale of the feature's
@@ -216,7 +234,8 @@ class Tracker:
         idx = np.flatnonzero(ok)
         if idx.size == 0:
             return assoc
-        self.map.visible[pt_ids[idx]] += 1
+        if count_visible:
+            self.map.visible[pt_ids[idx]] += 1
         scales = self.extract.scales
         rmax = radius * (scales[pt_octave[idx]] if pt_octave is not None
                          else scales[-1]).max()
@@ -247,7 +266,8 @@ class Tracker:
         dxy = fl.xy[nbc] - fl.xy[nbc[rows, j]][:, None, :]
         far = (dxy ** 2).sum(2) > 9.0  # more than 3 px from the best
         second = np.where(far, hd, 999).min(1)
-        keep = (best <= p.max_hamming) & (best < p.ratio * second)
+        keep = ((best <= (p.max_hamming if max_hamming is None else max_hamming))
+                & (best < (p.ratio if ratio is None else ratio) * second))
         cand_kp = nbc[rows, j][keep]
         cand_pt = pt_ids[idx][keep]
         cand_d = best[keep]
@@ -425,6 +445,10 @@ class Tracker:
             return
         if self.p.triangulate:
             self._create_points(kf)
+        if self.p.fuse_neighbours > 0:
+            a, m = self._fuse(kf)
+            self.n_fused_obs += a
+            self.n_merged += m
         mp = self.map
         kfs = mp.keyframes
         window_ids = sorted(kf.covisible, key=lambda k: -kf.covisible[k])[:self.p.ba_window - 1]
@@ -484,6 +508,88 @@ class Tracker:
         self.n_triangulated += n_new
         return n_new
 
+    def _fuse(self, kf):
+        """ORB-SLAM's search in neighbours: the new keyframe's points are projected into its
+        best covisible keyframes and theirs into it (see :meth:`fuse_points`). Returns
+        (observations added, points merged)."""
+        mp = self.map
+        nbs = [mp.keyframes[k] for k in sorted(kf.covisible, key=lambda k: -kf.covisible[k])
+               [:self.p.fuse_neighbours]]
+        if not nbs:
+            return 0, 0
+        a1, m1 = self.fuse_points(nbs, mp.points_of([kf]))
+        a2, m2 = self.fuse_points([kf], mp.points_of(nbs))
+        mp.update_covisibility(kf, nbs)
+        return a1 + a2, m1 + m2
+
+    def fuse_points(self, targets, pts, keep_given: bool = False):
+        """Project the map points ``pts`` into each target keyframe. A match on a feature
+        without a live point adds an observation (a longer baseline for the point in BA); a
+        match on a feature that has another point merges the two (duplicates of the same
+        landmark, made where tracking missed it): the given point is kept when
+        ``keep_given`` (a loop: the old place's points), else the one seen by more keyframes.
+        Every keyframe then refers to the kept points. Returns (added, merged)."""
+        p, mp = self.p, self.map
+        added = merged = 0
+        saved_tree = self._tree
+        pts = mp.resolve(pts)
+        for target in targets:
+            cur = mp.resolve(target.point_ids)
+            live = (cur >= 0) & mp.alive[np.maximum(cur, 0)]
+            mine = mp.resolve(pts)
+            mine = np.unique(mine[mp.alive[mine]])
+            mine = mine[~np.isin(mine, cur[live])]  # what the target sees already stays
+            if mine.size == 0:
+                continue
+            self._tree = None
+            assoc = self._search_projection(target.T_wc, Features(target.xy, target.octave,
+                                                                  target.desc),
+                                            target.ur, mine, mp.desc[mine], p.fuse_radius,
+                                            max_hamming=p.fuse_max_hamming, ratio=1.0,
+                                            count_visible=False)
+            for f in np.flatnonzero(assoc >= 0):
+                q = int(mp.resolve(assoc[f:f + 1])[0])
+                c = int(mp.resolve(cur[f:f + 1])[0]) if live[f] else -1
+                if not mp.alive[q] or c == q:
+                    continue
+                if c < 0 or not mp.alive[c]:
+                    target.point_ids[f] = q
+                    mp.n_obs[q] += 1
+                    added += 1
+                    continue
+                keep, drop = (q, c) if keep_given or mp.n_obs[q] > mp.n_obs[c] else (c, q)
+                mp.replaced[drop] = keep
+                mp.alive[drop] = False
+                mp.n_obs[keep] += mp.n_obs[drop]
+                mp.visible[keep] += mp.visible[drop]
+                mp.found[keep] += mp.found[drop]
+                merged += 1
+        self._tree = saved_tree
+        if merged:
+            self._apply_merges()
+        return added, merged
+
+    def _apply_merges(self):
+        """Every keyframe's features point at the kept point of a merged pair; a keyframe
+        that then sees one point twice keeps its first feature for it."""
+        mp = self.map
+        for k in mp.keyframes:
+            m = np.flatnonzero(k.point_ids >= 0)
+            r = mp.replaced[k.point_ids[m]]
+            if not (r >= 0).any():
+                continue
+            k.point_ids[m] = mp.resolve(k.point_ids[m])
+            ids = k.point_ids[m]
+            _, first = np.unique(ids, return_index=True)
+            dup = np.ones(m.size, bool)
+            dup[first] = False
+            if dup.any():
+                np.subtract.at(mp.n_obs, ids[dup], 1)
+                k.point_ids[m[dup]] = -1
+        if self.last_frame is not None:
+            fl, assoc = self.last_frame
+            self.last_frame = (fl, mp.resolve(assoc))
+
     def _poll_mapping(self, wait: bool = False):
         """Apply a finished background BA (and start the pending one)."""
         while self._ba is not None and self._ba[1] is not None and (wait or self._ba[1].done()):
@@ -519,7 +625,14 @@ class Tracker:
         if self.loop is not None:
             self.loop.finish()
             if self.loop.loops and self.p.global_ba_iterations > 0:
-                self.global_ba_info = self._global_ba()
+                rounds = []
+                for _ in range(max(1, self.p.global_ba_rounds)):
+                    rounds.append(self._global_ba())
+                    if not rounds[-1]["done"] or rounds[-1]["iterations"] < 3:
+                        break  # nothing more to gain
+                self.global_ba_info = dict(rounds[-1], rounds=len(rounds),
+                                           seconds=sum(r.get("seconds", 0.0) for r in rounds),
+                                           per_round=rounds)
 
     def refit_frame(self, T_guess, observations, min_inliers: int = 30, max_move_m: float = 0.2,
                     max_move_deg: float = 3.0):
@@ -531,6 +644,7 @@ class Tracker:
         with the relative pose measured when they were tracked; local and global BA have
         moved the points since. Refitting makes every frame agree with the final map."""
         ids, xy, ur, octave = observations
+        ids = self.map.resolve(ids)
         ok = self.map.alive[ids]
         if ok.sum() < min_inliers:
             return None
