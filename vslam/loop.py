@@ -258,7 +258,8 @@ class LoopCloser:
         np.add.at(mp.n_obs, old_pts[dup], mp.n_obs[mine[dup]] - 1)
         np.add.at(mp.n_obs, old_pts[~had], 1)
         kf.point_ids[m] = old_pts
-        self.t._apply_merges()
+        if dup.any():
+            self.t._apply_merges()
         old_group = [mp.keyframes[k] for k in {cand.id, *cand.covisible}]
         if self.p.fuse_neighbours > 0:
             # ORB-SLAM's search and fuse: the old place's points replace their duplicates in

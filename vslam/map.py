@@ -74,6 +74,29 @@ class Map:
                 return ids
             ids[m[go]] = r[go]
 
+    def merge(self, drop, keep) -> None:
+        """Point(s) ``drop`` merged into ``keep``: dead, resolved to it, their counts added
+        (keyframes still refer to ``drop`` until :meth:`apply_merges`)."""
+        self.replaced[drop] = keep
+        self.alive[drop] = False
+        for a in (self.n_obs, self.visible, self.found):
+            np.add.at(a, keep, a[drop])
+
+    def apply_merges(self) -> None:
+        """Every keyframe's features refer to the kept point of a merge; a keyframe that then
+        sees one point twice keeps its first feature for it."""
+        for k in self.keyframes:
+            m = np.flatnonzero(k.point_ids >= 0)
+            if not (self.replaced[k.point_ids[m]] >= 0).any():
+                continue
+            k.point_ids[m] = ids = self.resolve(k.point_ids[m])
+            _, first = np.unique(ids, return_index=True)
+            dup = np.ones(m.size, bool)
+            dup[first] = False
+            if dup.any():
+                np.subtract.at(self.n_obs, ids[dup], 1)
+                k.point_ids[m[dup]] = -1
+
     def add_keyframe(self, kf: KeyFrame) -> None:
         self.keyframes.append(kf)
         ids = kf.point_ids[kf.point_ids >= 0]

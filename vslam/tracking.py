@@ -532,7 +532,6 @@ class Tracker:
         p, mp = self.p, self.map
         added = merged = 0
         saved_tree = self._tree
-        pts = mp.resolve(pts)
         for target in targets:
             cur = mp.resolve(target.point_ids)
             live = (cur >= 0) & mp.alive[np.maximum(cur, 0)]
@@ -558,11 +557,7 @@ class Tracker:
                     added += 1
                     continue
                 keep, drop = (q, c) if keep_given or mp.n_obs[q] > mp.n_obs[c] else (c, q)
-                mp.replaced[drop] = keep
-                mp.alive[drop] = False
-                mp.n_obs[keep] += mp.n_obs[drop]
-                mp.visible[keep] += mp.visible[drop]
-                mp.found[keep] += mp.found[drop]
+                mp.merge(drop, keep)
                 merged += 1
         self._tree = saved_tree
         if merged:
@@ -570,25 +565,11 @@ class Tracker:
         return added, merged
 
     def _apply_merges(self):
-        """Every keyframe's features point at the kept point of a merged pair; a keyframe
-        that then sees one point twice keeps its first feature for it."""
-        mp = self.map
-        for k in mp.keyframes:
-            m = np.flatnonzero(k.point_ids >= 0)
-            r = mp.replaced[k.point_ids[m]]
-            if not (r >= 0).any():
-                continue
-            k.point_ids[m] = mp.resolve(k.point_ids[m])
-            ids = k.point_ids[m]
-            _, first = np.unique(ids, return_index=True)
-            dup = np.ones(m.size, bool)
-            dup[first] = False
-            if dup.any():
-                np.subtract.at(mp.n_obs, ids[dup], 1)
-                k.point_ids[m[dup]] = -1
+        """The map's keyframes, and the last frame, refer to the kept points of merges."""
+        self.map.apply_merges()
         if self.last_frame is not None:
             fl, assoc = self.last_frame
-            self.last_frame = (fl, mp.resolve(assoc))
+            self.last_frame = (fl, self.map.resolve(assoc))
 
     def _poll_mapping(self, wait: bool = False):
         """Apply a finished background BA (and start the pending one)."""
