@@ -41,9 +41,9 @@ def test_loop_closed_on_the_second_lap(two_laps, tmp_path):
     loops are found on lap 2 against lap 1, none is false (each measured relative pose within
     0.3 m and 5° of ground truth — bench_loops' definition; the worst measured here is 0.12 m /
     2.6°, at 320×240 and 10 cm per frame), and the trajectory's ATE after closing is well below
-    the no-loop drift (0.200 m measured on this sequence without loop closing; 0.075 m with).
-    Results do not depend on thread timing (background vocabulary training is joined at
-    keyframes)."""
+    the no-loop drift (0.200 m measured on this sequence without loop closing; 0.081 m with).
+    Results do not depend on thread timing (background vocabulary training and pose graphs
+    land at fixed keyframes and frames)."""
     from vslam.slam import run_map
     seq = open_sequence(two_laps)
     s = run_map(seq, tmp_path / "m", progress=False)
@@ -123,3 +123,45 @@ def test_loop_candidate_is_refitted_to_its_own_points():
         E = inv_pose(T_true) @ T_c
         assert np.linalg.norm(E[:3, 3]) < 0.02 and np.degrees(rotation_angle(E[:3, :3])) < 0.2
         assert lc._agrees(kf.T_wc, T_c, lc.p.self_m, lc.p.self_deg) == usable
+
+
+def test_background_correction_lands_later_and_moves_newer_keyframes():
+    """A loop's pose graph is solved in the background and applied ``apply_after_frames``
+    frames later (the same frame in every run), with the query's fusion. Keyframes and points
+    made after the graph was snapshotted move with its last keyframe, and the last tracked
+    pose with the newest keyframe, so nothing is left in the drifted frame."""
+    from concurrent.futures import Future
+
+    from vslam.camera import StereoCamera
+    from vslam.geometry import make_pose
+    from vslam.loop import LoopCloser, LoopParams
+    from vslam.map import KeyFrame, Map
+    from vslam.tracking import Tracker, TrackerParams
+    cam = StereoCamera(400, 400, 320, 240, 640, 480, baseline=0.12)
+    t = Tracker(cam, TrackerParams(loop_closing=False))
+    t.map = mp = Map()
+    for k in range(3):
+        T = make_pose(np.eye(3), [k * 1.0, 0, 0])
+        ids = mp.add_points(np.array([[k * 1.0, 0.0, 3.0]]), np.zeros((1, 32), np.uint8), k)
+        mp.add_keyframe(KeyFrame(k, 10 * k, float(k), T, np.zeros((1, 2), np.float32),
+                                 np.zeros(1, np.int32), np.zeros((1, 32), np.uint8),
+                                 np.full(1, -1, np.float32), np.zeros(1, np.float32), ids))
+    t.T_last = make_pose(np.eye(3), [2.5, 0, 0])  # a frame tracked after keyframe 2
+    lc = LoopCloser(t, LoopParams(apply_after_frames=3), background=False)
+    # the graph was snapshotted with keyframes 0-1 only; its solution moves keyframe 1 by +y
+    snap = dict(poses=np.stack([mp.keyframes[k].T_wc.copy() for k in range(2)]))
+    new = snap["poses"].copy()
+    new[1, 1, 3] += 0.5
+    fut = Future()
+    fut.set_result((new, 0.01))
+    lc._pending = dict(snap=snap, kf=mp.keyframes[1], cand=mp.keyframes[0],
+                       assoc=np.full(1, -1), frames=3, future=fut)
+    lc.poll()
+    lc.poll()
+    assert lc._pending is not None and mp.keyframes[2].T_wc[1, 3] == 0.0  # not yet
+    lc.poll()
+    assert lc._pending is None
+    assert [mp.keyframes[k].T_wc[1, 3] for k in range(3)] == [0.0, 0.5, 0.5]
+    assert np.allclose(mp.xyz[:3, 1], [0.0, 0.5, 0.5])  # points follow their keyframes
+    assert np.allclose(t.T_last[:3, 3], [2.5, 0.5, 0.0])
+    assert lc.pgo_seconds == 0.01

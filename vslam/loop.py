@@ -1,7 +1,8 @@
 """Loop closing: place-recognition candidates, geometric verification, consistency over
 consecutive keyframes, a plausibility test against odometry drift, then a GTSAM pose graph of
-all keyframes, solved at once, whose result moves every
-keyframe, and every map point with its reference keyframe.
+all keyframes, solved in a background thread while tracking goes on and applied a fixed number
+of frames later, whose result moves every keyframe, and every map point with its reference
+keyframe.
 
 Verification of a candidate keyframe C for the new keyframe Q: Q's features are matched by
 descriptor (ratio test) to the map points of C and its covisible keyframes, PnP-RANSAC gives Q's
@@ -56,6 +57,10 @@ class LoopParams:
     # only). 3 laps with loops, 0 / 10: living room 0.0131 / 0.0124 m, corridor 0.0229 /
     # 0.0304 (pose graphs 164 / 227 s): off
     covis_edges: int = 100  # covisibility edges between keyframes sharing this many points
+    apply_after_frames: int = 3  # an accepted loop's pose graph is solved in the background
+    # and applied (then the query fused with the old place) just before this many more frames
+    # are tracked: the same frame in every run, whatever the solve's speed, so runs repeat.
+    # No new loop is looked for meanwhile. 0 = solved and applied at once (tracking waits)
 
 
 @dataclass
@@ -82,6 +87,9 @@ class LoopCloser:
         self.p = params or LoopParams()
         self._pool = ThreadPoolExecutor(1) if background else None
         self.index = PlaceIndex(pool=self._pool)  # vocabulary (re)training in the background
+        self._pgo_pool = ThreadPoolExecutor(1) if background else None  # pose graphs
+        self._pending = None  # an accepted loop whose correction is not applied yet
+        self.max_block_s = 0.0  # longest the tracking thread spent in loop closing at once
         self.loops: list[Loop] = []
         self.rejected = dict(consistency=0, drift=0, geometry=0, inconsistent=0)
         self._streak = []  # recent verified (query, match, correction)
@@ -92,11 +100,20 @@ class LoopCloser:
 
     # ------------------------------------------------------------------------------------
     def on_keyframe(self, kf) -> None:
+        t0 = time.perf_counter()
+        try:
+            self._on_keyframe(kf)
+        finally:
+            self.max_block_s = max(self.max_block_s, time.perf_counter() - t0)
+
+    def _on_keyframe(self, kf) -> None:
         kfs = self.t.map.keyframes
         if kf.id > 0:
             self._path.append(self._path[-1] + float(np.linalg.norm(
                 kf.T_wc[:3, 3] - kfs[kf.id - 1].T_wc[:3, 3])))
         self.index.add(kf.id, kf.desc)
+        if self._pending is not None:
+            return  # one correction at a time (ORB-SLAM's rule too)
         found = None
         for cand in self._candidates(kf):
             res = self._verify(kf, cand)
@@ -231,31 +248,61 @@ class LoopCloser:
     def _close(self, kf, cand, T_wq, assoc, n_inl, cm, cdeg):
         """Correct the map with the loop, then link the two places.
 
-        The correction is solved and applied before the next frame is tracked. Two orders
-        that look cheaper are both wrong: fusing first puts a covisibility edge between Q and
-        the old place into the pose graph, measured from the drifted poses, which fights the
-        loop edge; and solving in the background while tracking goes on places the frames in
-        between on the fused old points (the old place's frame) while their reference
-        keyframe is still in the drifted one, so the correction then moves them a second
-        time (living room: blocks of frames 0.14 m off after each loop)."""
+        The pose graph is solved in the background while tracking goes on in the drifted
+        frame, on Q's own points; the correction, then the fusion of Q with the old place,
+        land together between two frames (:meth:`poll`). Keyframes and points made meanwhile
+        move with the last keyframe of the solved graph. Fusing any earlier is wrong twice
+        over: a covisibility edge between Q and the old place, measured from the drifted
+        poses, would enter the pose graph and fight the loop edge; and the frames in between
+        would be placed on the old points (the old place's frame) while their reference
+        keyframe is still in the drifted one, so the correction would move them a second time
+        (living room: blocks of frames 0.14 m off after each loop)."""
         loop = Loop(kf.id, cand.id, rigid(inv_pose(cand.T_wc) @ T_wq), n_inl, cm, cdeg,
                     time.time())
         self.loops.append(loop)
-        t0 = time.perf_counter()
         snap = self._pose_graph_problem()
-        self._apply(snap, _solve_pose_graph(snap))
-        self.pgo_seconds += time.perf_counter() - t0
-        # fuse: the query's matched features now see the old points (in the old place's
-        # frame, where the correction has just moved the query too)
+        if self.p.apply_after_frames <= 0 or self._pgo_pool is None:
+            t0 = time.perf_counter()
+            new_poses = _solve_pose_graph(snap)
+            self.pgo_seconds += time.perf_counter() - t0
+            self._correct(snap, new_poses, kf, cand, assoc)
+            return
+        self._pending = dict(snap=snap, kf=kf, cand=cand, assoc=assoc,
+                             frames=self.p.apply_after_frames,
+                             future=self._pgo_pool.submit(_timed_pose_graph, snap))
+
+    def poll(self, wait: bool = False) -> None:
+        """Call before each frame is tracked: applies a pending loop correction when its
+        frame has come (``wait``: now, e.g. at the end of the run)."""
+        pend = self._pending
+        if pend is None:
+            return
+        pend["frames"] -= 1
+        if pend["frames"] > 0 and not wait:
+            return
+        t0 = time.perf_counter()
+        new_poses, seconds = pend["future"].result()
+        self.pgo_seconds += seconds
+        self._pending = None
+        self._correct(pend["snap"], new_poses, pend["kf"], pend["cand"], pend["assoc"])
+        self.max_block_s = max(self.max_block_s, time.perf_counter() - t0)
+
+    def _correct(self, snap, new_poses, kf, cand, assoc):
+        """Apply a solved pose graph, then fuse the query with the old place: its matched
+        features now see the old points (in the old place's frame, where the correction has
+        just moved the query too). Nothing is done when the solve failed."""
+        if new_poses is None:
+            return
+        self._apply(snap, new_poses)
         mp = self.t.map
         m = np.flatnonzero(assoc >= 0)
-        old_pts = assoc[m]
+        old_pts = mp.resolve(assoc[m])  # local mapping may have merged or culled some
+        live = mp.alive[old_pts]        # since the loop was verified
+        m, old_pts = m[live], old_pts[live]
         mine = kf.point_ids[m]
         had = (mine >= 0) & mp.alive[np.maximum(mine, 0)]
-        dup = had & (mine != old_pts)  # Q's own point for an old one: merged into it, so
-        mp.replaced[mine[dup]] = old_pts[dup]  # the other keyframes that see it follow
-        mp.alive[mine[dup]] = False
-        np.add.at(mp.n_obs, old_pts[dup], mp.n_obs[mine[dup]] - 1)
+        dup = had & (mine != old_pts)  # Q's own point for an old one: merged into it (its
+        mp.merge(mine[dup], old_pts[dup])  # observations, Q's included, move with it)
         np.add.at(mp.n_obs, old_pts[~had], 1)
         kf.point_ids[m] = old_pts
         if dup.any():
@@ -285,24 +332,19 @@ class LoopCloser:
                 if o < kf.id - 1 and w >= self.p.covis_edges:
                     edges.append((o, kf.id, "covis"))
         poses = np.stack([k.T_wc for k in kfs])
-        meas = [rigid(inv_pose(poses[i]) @ poses[j]) for i, j, _ in edges]
-        for lp in self.loops:
-            edges.append((lp.match, lp.query, "loop"))
-            meas.append(lp.T_match_query)
-        return dict(poses=poses, edges=edges, meas=meas, p=self.p)
+        loops = [(lp.match, lp.query, lp.T_match_query) for lp in self.loops]
+        return dict(poses=poses, edges=edges, loops=loops, p=self.p)
 
     def _apply(self, snap, new_poses):
-        if new_poses is None:
-            return
         mp, kfs = self.t.map, self.t.map.keyframes
         old = snap["poses"]
         delta = [rigid(new_poses[k] @ inv_pose(old[k])) for k in range(len(old))]
         T_last_kf_before = kfs[-1].T_wc.copy()
-        for k, kf in enumerate(kfs):
-            kf.T_wc = rigid(delta[k] @ kf.T_wc)
+        for k, kf in enumerate(kfs):  # keyframes made while it was solved: as the last one
+            kf.T_wc = rigid(delta[min(k, len(old) - 1)] @ kf.T_wc)
         # map points move with their reference (first) keyframe
         live = mp.live_points
-        ref = np.minimum(mp.first_kf[live], len(kfs) - 1)
+        ref = np.minimum(mp.first_kf[live], len(old) - 1)
         D = np.stack(delta)[ref]
         mp.xyz[live] = np.einsum("nij,nj->ni", D[:, :3, :3], mp.xyz[live]) + D[:, :3, 3]
         if self.t.T_last is not None:
@@ -310,7 +352,14 @@ class LoopCloser:
             self.t.last_good = self.t.T_last
 
     def finish(self):
+        self.poll(wait=True)
         self.index.poll(wait=True)
+
+
+def _timed_pose_graph(snap):
+    t0 = time.perf_counter()
+    res = _solve_pose_graph(snap)
+    return res, time.perf_counter() - t0
 
 
 def _solve_pose_graph(snap):
@@ -327,10 +376,12 @@ def _solve_pose_graph(snap):
     covis = gtsam.noiseModel.Diagonal.Sigmas(sig * 2)
     loop = gtsam.noiseModel.Diagonal.Sigmas(sig)  # verified: no robust kernel (it would
     # down-weight exactly the large corrections a loop exists to make)
-    for (i, j, kind), Z in zip(snap["edges"], snap["meas"]):
-        g.add(gtsam.BetweenFactorPose3(i, j, gtsam.Pose3(Z),
-                                       odom if kind == "odom" else covis if kind == "covis"
-                                       else loop))
+    P = snap["poses"]
+    for i, j, kind in snap["edges"]:  # measured from the snapshot's poses
+        g.add(gtsam.BetweenFactorPose3(i, j, gtsam.Pose3(rigid(inv_pose(P[i]) @ P[j])),
+                                       odom if kind == "odom" else covis))
+    for i, j, Z in snap["loops"]:
+        g.add(gtsam.BetweenFactorPose3(i, j, gtsam.Pose3(Z), loop))
     g.add(gtsam.PriorFactorPose3(0, gtsam.Pose3(snap["poses"][0]),
                                  gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)))
     params = gtsam.LevenbergMarquardtParams()

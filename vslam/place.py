@@ -113,14 +113,18 @@ class PlaceIndex:
         self._trained_on = 0
         self.pool = pool  # an executor: (re)training runs there, adopted when done
         self._job = None
+        self._job_due = 0  # keyframe count at which the running training is adopted
 
     def __len__(self) -> int:
         return len(self.kf_ids)
 
     def add(self, kf_id: int, desc: np.ndarray) -> None:
-        # a background training is joined at the next keyframe: the same vocabulary at the
-        # same keyframe in every run, whatever the thread timing
-        self.poll(wait=True)
+        # a background training is adopted a fixed number of keyframes after it started
+        # (a quarter of those it learns from, at least 8): the same vocabulary at the same
+        # keyframe in every run, whatever the thread timing, and time enough for it to
+        # finish (joined at the next keyframe, the tracking thread waited up to 1.8 s)
+        if self._job is not None and len(self.kf_ids) >= self._job_due:
+            self.poll(wait=True)
         self.kf_ids.append(kf_id)
         self.kf_desc.append(desc)
         due = (len(self.kf_ids) >= self.min_train if self.voc is None
@@ -135,6 +139,7 @@ class PlaceIndex:
             else:
                 self._job = self.pool.submit(_train, list(self.kf_desc), self.max_train_desc,
                                              self.k, self.levels)
+                self._job_due = len(self.kf_ids) + max(8, len(self.kf_ids) // 4)
 
     def poll(self, wait: bool = False) -> None:
         """Adopt a vocabulary trained in the background, when it is ready."""

@@ -316,6 +316,8 @@ class Tracker:
         t0 = time.perf_counter()
         job = self._pool.submit(self._extract_right, right)
         self._poll_mapping()
+        if self.loop is not None:
+            self.loop.poll()  # a loop correction solved in the background lands here
         fl, ur, depth = self._frame_features(left, right, job)
         self._tree = None
         info = dict(frame=frame_idx, timestamp=ts, features=len(fl),
