@@ -5,7 +5,9 @@ For each native sequence folder (made by `vslam synth --kitti`, ≥ 3 laps): `vs
 closing and without, and ORB-SLAM3 (../shared/peers, run on SEQ/kitti). Reported: loops per
 lap (every revisit lap should get ≥ 1), false loops (a loop whose measured relative pose is off
 the ground truth by > 0.3 m or > 5°), ATE over all laps with and without closing (target:
-with ≤ 1/3 of without, and ≤ ORB-SLAM3's), and time per frame.
+with ≤ 1/3 of without, and ≤ ORB-SLAM3's), time per frame, and the longest the tracking thread
+was held by loop closing at once (detection, verification, applying a correction) beside the
+median frame time.
 """
 from __future__ import annotations
 
@@ -41,9 +43,13 @@ def run(seq, loops: bool):
         if em > 0.3 or edeg > 5.0:
             false.append(dict(query_frame=lp["query_frame"], match_frame=lp["match_frame"],
                               error_m=em, error_deg=edeg))
+    frame_s = [f["time_s"] for f in st["frames"] if "time_s" in f]
     return dict(ate_m=s["metrics"]["ate_se3"]["rmse"], loops=s["loops"], loops_per_lap=per_lap,
                 false_loops=false, lost=s["lost_frames"], ms_per_frame=s["ms_per_frame"],
-                keyframes=s["keyframes"])
+                keyframes=s["keyframes"], pose_graph_s=s["pose_graph_s"],
+                loop_max_block_s=s["loop_max_block_s"],
+                loop_max_detect_s=s["loop_max_detect_s"], loop_max_correct_s=s["loop_max_correct_s"],
+                median_frame_s=float(np.median(frame_s)) if frame_s else None)
 
 
 def main(argv=None) -> int:
@@ -88,6 +94,10 @@ def main(argv=None) -> int:
         recall = all(n >= 1 for n in w["loops_per_lap"][1:])
         print(f"{'':<14} ATE with/without {r['ate_ratio_with_over_without']:.2f} (target <= 0.33); "
               f"every revisit lap closed: {recall}; false loops: {len(w['false_loops'])}")
+        print(f"{'':<14} loop closing held tracking at most {w['loop_max_block_s']:.3f} s at once "
+              f"(detection {w['loop_max_detect_s']:.3f}, correction {w['loop_max_correct_s']:.3f};"
+              f" median frame {w['median_frame_s']:.3f} s; pose graphs "
+              f"{w['pose_graph_s']:.1f} s in the background)")
     write_json(Path(args.out) / "bench_loops.json", dict(benchmark="bench_loops", results=rows))
     print(f"wrote {Path(args.out) / 'bench_loops.json'}")
     return 0

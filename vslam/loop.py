@@ -61,6 +61,9 @@ class LoopParams:
     # and applied (then the query fused with the old place) just before this many more frames
     # are tracked: the same frame in every run, whatever the solve's speed, so runs repeat.
     # No new loop is looked for meanwhile. 0 = solved and applied at once (tracking waits)
+    # (corridor, 3 laps: 3 frames, plus 2 per 100 keyframes in the graph so that a long solve
+    # has finished when it is due: longest correction hold 1.13 -> 0.54 s, but ATE 0.0201 ->
+    # 0.0223 m with 104 loops instead of 178; not taken)
 
 
 @dataclass
@@ -89,7 +92,8 @@ class LoopCloser:
         self.index = PlaceIndex(pool=self._pool)  # vocabulary (re)training in the background
         self._pgo_pool = ThreadPoolExecutor(1) if background else None  # pose graphs
         self._pending = None  # an accepted loop whose correction is not applied yet
-        self.max_block_s = 0.0  # longest the tracking thread spent in loop closing at once
+        self.max_detect_s = 0.0  # longest the tracking thread spent at once looking for,
+        self.max_correct_s = 0.0  # ... and applying (waiting for the solve included), a loop
         self.loops: list[Loop] = []
         self.rejected = dict(consistency=0, drift=0, geometry=0, inconsistent=0)
         self._streak = []  # recent verified (query, match, correction)
@@ -104,7 +108,12 @@ class LoopCloser:
         try:
             self._on_keyframe(kf)
         finally:
-            self.max_block_s = max(self.max_block_s, time.perf_counter() - t0)
+            self.max_detect_s = max(self.max_detect_s, time.perf_counter() - t0)
+
+    @property
+    def max_block_s(self) -> float:
+        """The longest the tracking thread was held by loop closing at once."""
+        return max(self.max_detect_s, self.max_correct_s)
 
     def _on_keyframe(self, kf) -> None:
         kfs = self.t.map.keyframes
@@ -285,7 +294,7 @@ class LoopCloser:
         self.pgo_seconds += seconds
         self._pending = None
         self._correct(pend["snap"], new_poses, pend["kf"], pend["cand"], pend["assoc"])
-        self.max_block_s = max(self.max_block_s, time.perf_counter() - t0)
+        self.max_correct_s = max(self.max_correct_s, time.perf_counter() - t0)
 
     def _correct(self, snap, new_poses, kf, cand, assoc):
         """Apply a solved pose graph, then fuse the query with the old place: its matched

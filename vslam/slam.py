@@ -96,6 +96,8 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
                    loop_rejections=dict(tracker.loop.rejected) if tracker.loop else None,
                    pose_graph_s=tracker.loop.pgo_seconds if tracker.loop else None,
                    loop_max_block_s=tracker.loop.max_block_s if tracker.loop else None,
+                   loop_max_detect_s=tracker.loop.max_detect_s if tracker.loop else None,
+                   loop_max_correct_s=tracker.loop.max_correct_s if tracker.loop else None,
                    lost_frames=int(lost.sum()), resets=tracker.resets, wall_s=wall,
                    ms_per_frame=1000 * wall / max(n, 1),
                    peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
