@@ -165,3 +165,24 @@ def test_background_correction_lands_later_and_moves_newer_keyframes():
     assert np.allclose(mp.xyz[:3, 1], [0.0, 0.5, 0.5])  # points follow their keyframes
     assert np.allclose(t.T_last[:3, 3], [2.5, 0.5, 0.0])
     assert lc.pgo_seconds == 0.01
+
+
+def test_vocabulary_trained_in_the_background_is_adopted_at_a_fixed_keyframe():
+    """The first vocabulary starts training at keyframe 8 in the loop closer's thread and is
+    adopted when the 17th keyframe arrives (8 keyframes later), not when the thread happens to
+    finish: the same place index at the same keyframe in every run, and no wait at the next
+    keyframe for a training still running."""
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    from vslam.place import PlaceIndex
+    rng = np.random.default_rng(1)
+    with ThreadPoolExecutor(1) as pool:
+        idx = PlaceIndex(min_train=8, pool=pool)
+        for i in range(16):
+            idx.add(i, rng.integers(0, 256, (300, 32), dtype=np.uint8))
+            if i == 8:
+                time.sleep(0.5)  # the training has long finished by now
+            assert idx.voc is None, i
+        idx.add(16, rng.integers(0, 256, (300, 32), dtype=np.uint8))
+        assert idx.voc is not None and len(idx.score_all(idx.kf_desc[3])) > 0
