@@ -271,9 +271,8 @@ class LoopCloser:
         self.loops.append(loop)
         snap = self._pose_graph_problem()
         if self.p.apply_after_frames <= 0 or self._pgo_pool is None:
-            t0 = time.perf_counter()
-            new_poses = _solve_pose_graph(snap)
-            self.pgo_seconds += time.perf_counter() - t0
+            new_poses, seconds = _timed_pose_graph(snap)
+            self.pgo_seconds += seconds
             self._correct(snap, new_poses, kf, cand, assoc)
             return
         self._pending = dict(snap=snap, kf=kf, cand=cand, assoc=assoc,
