@@ -480,3 +480,16 @@ def test_fusion_merges_duplicates_and_adds_observations():
     assert (kfs[2].point_ids[:60][took] == a[:60][took]).all()  # followed the merge
     assert not mp.alive[dup[took]].any() and (mp.resolve(dup[took]) == a[:60][took]).all()
     assert (mp.n_obs[a[:60][took]] == 3).all()
+
+
+def test_merges_chain_and_never_cycle():
+    """Merging in one call a into b and b into c sends a to c with both counts; a into b and
+    b into a (a query fused with an old place it already shares points with) is skipped, so
+    resolving ends (it looped for ever on the corridor once loops were taken late)."""
+    from vslam.map import Map
+    m = Map()
+    m.add_points(np.zeros((6, 3)), np.zeros((6, 32), np.uint8), 0)
+    m.n_obs[:6] = [1, 2, 3, 4, 5, 6]
+    m.merge([0, 1, 3, 4], [1, 2, 4, 3])
+    assert list(m.resolve(np.arange(6))) == [2, 2, 2, 3, 4, 5]
+    assert m.n_obs[2] == 6 and list(m.alive[:6]) == [False, False, True, True, True, True]

@@ -76,11 +76,29 @@ class Map:
 
     def merge(self, drop, keep) -> None:
         """Point(s) ``drop`` merged into ``keep``: dead, resolved to it, their counts added
-        (keyframes still refer to ``drop`` until :meth:`apply_merges`)."""
-        self.replaced[drop] = keep
-        self.alive[drop] = False
-        for a in (self.n_obs, self.visible, self.found):
-            np.add.at(a, keep, a[drop])
+        (keyframes still refer to ``drop`` until :meth:`apply_merges`).
+
+        Pairs are taken as chains: where a point is kept by one pair and dropped by another,
+        the first goes to where the second leads, and a pair that would close a cycle (a into
+        b and b into a: a query fused with an old place it already shares points with) is
+        skipped, so :meth:`resolve` always ends."""
+        drop = np.atleast_1d(np.asarray(drop, np.int64))
+        keep = np.atleast_1d(np.asarray(keep, np.int64))
+        _, first = np.unique(drop, return_index=True)  # a point is dropped once
+        drop, keep = drop[np.sort(first)], keep[np.sort(first)]
+        while drop.size:
+            keep = self.resolve(keep)
+            ok = drop != keep
+            drop, keep = drop[ok], keep[ok]
+            final = ~np.isin(keep, drop)  # kept by a pair, dropped by none
+            if not final.any():
+                break  # what is left are cycles
+            d, k = drop[final], keep[final]
+            self.replaced[d] = k
+            self.alive[d] = False
+            for a in (self.n_obs, self.visible, self.found):
+                np.add.at(a, k, a[d])
+            drop, keep = drop[~final], keep[~final]
 
     def apply_merges(self) -> None:
         """Every keyframe's features refer to the kept point of a merge; a keyframe that then
