@@ -41,9 +41,9 @@ def test_loop_closed_on_the_second_lap(two_laps, tmp_path):
     loops are found on lap 2 against lap 1, none is false (each measured relative pose within
     0.3 m and 5° of ground truth — bench_loops' definition; the worst measured here is 0.12 m /
     2.6°, at 320×240 and 10 cm per frame), and the trajectory's ATE after closing is well below
-    the no-loop drift (0.200 m measured on this sequence without loop closing; 0.081 m with).
-    Results do not depend on thread timing (background vocabulary training and pose graphs
-    land at fixed keyframes and frames)."""
+    the no-loop drift (0.200 m measured on this sequence without loop closing; 0.044 m with).
+    Results do not depend on thread timing (background vocabulary training, verification and
+    pose graphs land at fixed keyframes and frames)."""
     from vslam.slam import run_map
     seq = open_sequence(two_laps)
     s = run_map(seq, tmp_path / "m", progress=False)
@@ -186,3 +186,72 @@ def test_vocabulary_trained_in_the_background_is_adopted_at_a_fixed_keyframe():
             assert idx.voc is None, i
         idx.add(16, rng.integers(0, 256, (300, 32), dtype=np.uint8))
         assert idx.voc is not None and len(idx.score_all(idx.kf_desc[3])) > 0
+
+
+def _revisit_scene():
+    """A map of 300 points seen by keyframe 0 (the old place) and a later keyframe 1 that sees
+    them again from 0.4 m and 6° away, its stored pose 0.1 m off (drift); each point's
+    descriptor is its own, so matching by descriptor is unambiguous."""
+    from scipy.spatial.transform import Rotation
+
+    from vslam.camera import StereoCamera
+    from vslam.geometry import make_pose
+    from vslam.map import KeyFrame, Map
+    from vslam.tracking import Tracker, TrackerParams
+    rng = np.random.default_rng(7)
+    cam = StereoCamera(400, 400, 320, 240, 640, 480, baseline=0.12)
+    Pw = rng.uniform([-3, -1.5, 4], [3, 1.5, 9], (300, 3))
+    desc = rng.integers(0, 256, (300, 32), dtype=np.uint8)
+    t = Tracker(cam, TrackerParams(loop_closing=False))
+    t.map = mp = Map()
+    ids = mp.add_points(Pw, desc, 0)
+    poses = [np.eye(4), make_pose(Rotation.from_rotvec([0, np.radians(6), 0]).as_matrix(),
+                                  [0.4, 0.0, 0.2])]
+    for k, T in enumerate(poses):
+        Tcw = inv_pose(T)
+        Pc = Pw @ Tcw[:3, :3].T + Tcw[:3, 3]
+        uv = cam.fx * Pc[:, :2] / Pc[:, 2:] + [cam.cx, cam.cy]
+        ur = uv[:, 0] - cam.bf / Pc[:, 2]
+        stored = T.copy()
+        stored[0, 3] += 0.1 * k
+        mp.add_keyframe(KeyFrame(k, 100 * k, 60.0 * k, stored,
+                                 (uv + rng.normal(0, 0.3, uv.shape)).astype(np.float32),
+                                 np.zeros(300, np.int32), desc.copy(), ur.astype(np.float32),
+                                 Pc[:, 2].astype(np.float32),
+                                 ids.copy() if k == 0 else np.full(300, -1)))
+    return t, mp, poses
+
+
+def test_loop_verified_on_a_copy_and_taken_at_a_fixed_frame():
+    """Verification runs in the background on copies of what it reads, so tracking may move
+    the map meanwhile: a loop found after the points were moved by 1 m still measures the true
+    relative pose. Its outcome is taken ``verify_after_frames`` frames later (not when the
+    thread finishes), and only then is the loop accepted and its correction started."""
+    from vslam.loop import LoopCloser, LoopParams, _detect
+    t, mp, poses = _revisit_scene()
+    p = LoopParams(min_kf_gap=1, min_age_s=0.0, consistency=1, verify_after_frames=3)
+    lc = LoopCloser(t, p, background=False)
+    lc._candidates = lambda kf: [mp.keyframes[0]] if kf.id == 1 else []
+    lc._path = [0.0, 0.4]
+    job = lc._prepare(mp.keyframes[1])
+    xyz = mp.xyz[:300].copy()
+    mp.xyz[:300] += 1.0  # tracking moves the map while the copy is verified
+    out = _detect(job)
+    mp.xyz[:300] = xyz
+    E = inv_pose(inv_pose(poses[0]) @ poses[1]) @ out["found"][1]
+    assert np.linalg.norm(E[:3, 3]) < 0.02 and np.degrees(rotation_angle(E[:3, :3])) < 0.3
+
+    lc = LoopCloser(t, p)  # background threads
+    lc._candidates = lambda kf: [mp.keyframes[0]] if kf.id == 1 else []
+    lc.on_keyframe(mp.keyframes[0])
+    lc.on_keyframe(mp.keyframes[1])
+    lc._queue.popleft()  # keyframe 0's (nothing to verify)
+    lc._queue[0]["future"].result()  # long finished...
+    for _ in range(2):
+        lc.poll()
+        assert not lc.loops  # ... but not taken before its frame
+    lc.poll()
+    assert len(lc.loops) == 1 and lc._pending is not None
+    assert abs(lc.loops[0].correction_m - 0.1) < 0.02  # it undoes the 0.1 m drift
+    lc.finish()
+    assert lc._pending is None and not lc._queue

@@ -1,8 +1,14 @@
 """Loop closing: place-recognition candidates, geometric verification, consistency over
 consecutive keyframes, a plausibility test against odometry drift, then a GTSAM pose graph of
-all keyframes, solved in a background thread while tracking goes on and applied a fixed number
-of frames later, whose result moves every keyframe, and every map point with its reference
+all keyframes, whose result moves every keyframe, and every map point with its reference
 keyframe.
+
+Tracking is held only for the bookkeeping: the tracking thread picks a new keyframe's
+candidates and copies what verifying them will read (:class:`_MapView`); verification runs in
+a background thread and its outcome is taken a fixed number of frames later
+(``LoopParams.verify_after_frames``); an accepted loop's pose graph is solved in another and
+applied a fixed number of frames after that (``apply_after_frames``). Fixed frames, not "when
+the thread is done", so that runs repeat exactly.
 
 Verification of a candidate keyframe C for the new keyframe Q: Q's features are matched by
 descriptor (ratio test) to the map points of C and its covisible keyframes, PnP-RANSAC gives Q's
@@ -16,9 +22,12 @@ rooms and identical furniture give verifiable but impossible corrections).
 """
 from __future__ import annotations
 
+import copy
 import time
+from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -42,7 +51,10 @@ class LoopParams:
     # verified against the same place when the loop is found
     agree_m: float = 0.15
     agree_deg: float = 3.0
-    drift_m: float = 0.3  # allowed correction: drift_m + drift_per_m · path between C and Q
+    drift_m: float = 0.3  # allowed correction: drift_m + drift_per_m · the path odometry
+    # has run since Q's map was last tied to the rest: since C, or since the query of the
+    # last loop closed, whichever is shorter (the correction put that query where its
+    # old place is; living room, 3 laps: a loop 12° off, 13 keyframes after one was closed)
     drift_per_m: float = 0.05
     drift_deg: float = 5.0
     drift_deg_per_m: float = 0.5
@@ -64,6 +76,14 @@ class LoopParams:
     # (corridor, 3 laps: 3 frames, plus 2 per 100 keyframes in the graph so that a long solve
     # has finished when it is due: longest correction hold 1.13 -> 0.54 s, but ATE 0.0201 ->
     # 0.0223 m with 104 loops instead of 178; not taken)
+    verify_after_frames: int = 4  # a keyframe's loop candidates are verified in the
+    # background on a copy of the points they need, and the outcome is taken (a loop accepted
+    # or not) just before this many more frames are tracked, waiting if it is not ready: the
+    # same frame in every run. 0 = verified at once in the tracking thread
+    verify_while_pending: bool = False  # keyframes made while a correction is pending are
+    # verified too (taken once it has landed; a loop is a relative measurement). False:
+    # ORB-SLAM's rule, none are. True, 3 laps: living room 0.0170 -> 0.0148 m, but corridor
+    # 0.0191 -> 0.0265 m with 247 loops instead of 119, one of them false (0.31 m): off
 
 
 @dataclass
@@ -84,6 +104,32 @@ def grid_cells(xy, w, h, n=4):
     return len(np.unique(c))
 
 
+class _MapView:
+    """The map as verification reads it (positions, descriptors, liveness, indexed by point
+    id), copied for the points it may touch so that it can run in another thread while
+    tracking changes the map. Rows of other points are never read (they are left
+    uninitialised: no copy of the whole map). ``visible`` collects what verification counts,
+    added to the map's when the outcome is taken."""
+
+    def __init__(self, mp, ids):
+        n = mp.n_points
+        self.ids = ids
+        self.xyz = np.empty((n, 3))
+        self.desc = np.empty((n, mp.desc.shape[1]), np.uint8)
+        self.alive = np.zeros(n, bool)
+        self.visible = np.zeros(n, np.int32)
+        self.xyz[ids] = mp.xyz[ids]
+        self.desc[ids] = mp.desc[ids]
+        self.alive[ids] = mp.alive[ids]
+
+
+def _kf_snapshot(kf):
+    """What verification reads of a keyframe: features (never changed) and copies of the pose
+    and point ids (local mapping and fusion change them)."""
+    return SimpleNamespace(id=kf.id, T_wc=kf.T_wc.copy(), xy=kf.xy, octave=kf.octave,
+                           desc=kf.desc, ur=kf.ur, point_ids=kf.point_ids.copy())
+
+
 class LoopCloser:
     def __init__(self, tracker, params: LoopParams | None = None, background: bool = True):
         self.t = tracker
@@ -91,6 +137,8 @@ class LoopCloser:
         self._pool = ThreadPoolExecutor(1) if background else None
         self.index = PlaceIndex(pool=self._pool)  # vocabulary (re)training in the background
         self._pgo_pool = ThreadPoolExecutor(1) if background else None  # pose graphs
+        self._verify_pool = ThreadPoolExecutor(1) if background else None  # verification
+        self._queue = deque()  # keyframes' verifications, in order, not taken yet
         self._pending = None  # an accepted loop whose correction is not applied yet
         self.max_detect_s = 0.0  # longest the tracking thread spent at once looking for,
         self.max_correct_s = 0.0  # ... and applying (waiting for the solve included), a loop
@@ -101,9 +149,12 @@ class LoopCloser:
         self.merged = 0  # points merged by it
         self.pgo_seconds = 0.0  # time spent solving and applying pose graphs
         self._path = [0.0]  # cumulative keyframe path length
+        self._tied_at = None  # path length at the query of the last loop closed
 
     # ------------------------------------------------------------------------------------
     def on_keyframe(self, kf) -> None:
+        """A new keyframe: indexed, and its loop candidates picked and (in the background,
+        see ``LoopParams.verify_after_frames``) verified."""
         t0 = time.perf_counter()
         try:
             self._on_keyframe(kf)
@@ -121,62 +172,90 @@ class LoopCloser:
             self._path.append(self._path[-1] + float(np.linalg.norm(
                 kf.T_wc[:3, 3] - kfs[kf.id - 1].T_wc[:3, 3])))
         self.index.add(kf.id, kf.desc)
-        if self._pending is not None:
-            return  # one correction at a time (ORB-SLAM's rule too)
-        found = None
-        for cand in self._candidates(kf):
-            res = self._verify(kf, cand)
-            if res is not None:
-                found = (cand, *res)
-                break
-        if found is None:
-            self._streak = [s for s in self._streak if kf.id - s[0] <= 2]
+        if self._verify_pool is None or self.p.verify_after_frames <= 0:
+            if self._pending is None:  # one correction at a time (ORB-SLAM's rule too)
+                job = self._prepare(kf)
+                self._take(job, _detect(job) if job["cands"] else None)
             return
-        cand, T_wq, assoc, n_inl = found
-        C = rigid(T_wq @ inv_pose(kf.T_wc))  # correction of the query's pose
-        dist = self._path[kf.id] - self._path[cand.id]
-        cm, cdeg = float(np.linalg.norm(C[:3, 3])), float(np.degrees(rotation_angle(C[:3, :3])))
-        if (cm > self.p.drift_m + self.p.drift_per_m * dist
-                or cdeg > self.p.drift_deg + self.p.drift_deg_per_m * dist):
-            self.rejected["drift"] += 1
+        # verified in the background whatever is pending: a loop is a relative measurement,
+        # taken once the correction pending has landed (see poll)
+        if self._pending is not None and not self.p.verify_while_pending:
             return
-        agree = [s for s in self._streak if kf.id - s[0] <= 2 and self._agrees(s[2], C)]
-        self._streak = agree + [(kf.id, cand.id, C)]
-        if len(self._streak) < self.p.consistency:
-            self._streak += self._neighbours_agreeing(kf, cand, C,
-                                                      self.p.consistency - len(self._streak))
-        if len(self._streak) < self.p.consistency:
-            self.rejected["consistency"] += 1
-            return
-        self._streak = []
-        self._close(kf, cand, T_wq, assoc, n_inl, cm, cdeg)
+        job = self._prepare(kf)
+        self._queue.append(dict(job=job, frames=self.p.verify_after_frames, future=(
+            self._verify_pool.submit(_detect, job) if job["cands"] else None)))
 
-    def _neighbours_agreeing(self, kf, cand, C, need):
-        """ORB-SLAM3's shortcut to consistency: the query's best-connected earlier keyframes,
-        already in the map, verified against the same old place, must give corrections that
-        agree with C (rather than waiting for the next keyframes, which may never come: a
-        run that ends right at the revisit). Returns up to ``need`` agreeing entries."""
-        out = []
+    def _prepare(self, kf):
+        """The tracking thread's share of looking for a loop at ``kf``: its candidates, the
+        old-place groups to verify it (and, for ORB-SLAM3's consistency shortcut, its best
+        recent neighbours) against, and copies of everything verification will read."""
+        cands = self._candidates(kf)
+        job = dict(kf=_kf_snapshot(kf), cands=[], p=self.p)
+        if not cands:
+            return job
         mp = self.t.map
         done = {s[0] for s in self._streak}
         nbs = sorted((k for k in kf.covisible if kf.id - 3 <= k < kf.id and k not in done),
                      key=lambda k: -kf.covisible[k])[:self.p.neighbour_checks]
-        for k in nbs:
-            nb = mp.keyframes[k]
-            saved = dict(self.rejected)
-            res = self._verify(nb, cand)
-            self.rejected = saved  # these checks are not candidates of their own
-            if res is not None and self._agrees(rigid(res[0] @ inv_pose(nb.T_wc)), C):
-                out.append((k, cand.id, C))
-                if len(out) >= need:
-                    break
-        return out
+        queries = [kf] + [mp.keyframes[k] for k in nbs]
+        groups, ids = {}, []
+        for cand in cands:
+            for q in queries:
+                # the old place only: neighbours of C that are not recent (not Q's own map)
+                old = [k for k in sorted(cand.covisible, key=lambda k: -cand.covisible[k])
+                       if k <= q.id - self.p.min_kf_gap and k not in q.covisible][:5]
+                pts = mp.points_of([cand] + [mp.keyframes[k] for k in old])
+                groups[q.id, cand.id] = pts
+                ids.append(pts)
+        ids = np.unique(np.concatenate(ids))
+        view = copy.copy(self.t)  # the tracker's matching and pose code, on the copied points
+        view.map = _MapView(mp, ids)
+        view._tree = None
+        job.update(cands=[_kf_snapshot(c) for c in cands], groups=groups, view=view,
+                   neighbours=[_kf_snapshot(q) for q in queries[1:]])
+        return job
+
+    def _take(self, job, out) -> None:
+        """The outcome of a keyframe's verification, in the tracking thread: counted, checked
+        for consistency with the recent ones, and closed as a loop when it holds."""
+        if job["cands"]:
+            self.t.map.visible[job["view"].map.ids] += job["view"].map.visible[
+                job["view"].map.ids]
+        kfid = job["kf"].id
+        if out is None or out["found"] is None:
+            if out is not None:
+                for k, v in out["rejected"].items():
+                    self.rejected[k] += v
+            self._streak = [s for s in self._streak if kfid - s[0] <= 2]
+            return
+        for k, v in out["rejected"].items():
+            self.rejected[k] += v
+        # the correction, in the map as it is now (a correction may have landed since the
+        # loop was verified: its measurement, relative, still holds)
+        mp = self.t.map
+        cand_id, T_mq, assoc, n_inl = out["found"]
+        kf, cand = mp.keyframes[kfid], mp.keyframes[cand_id]
+        C = rigid(cand.T_wc @ T_mq @ inv_pose(kf.T_wc))
+        cm, cdeg = float(np.linalg.norm(C[:3, 3])), float(np.degrees(rotation_angle(C[:3, :3])))
+        dist = self._path[kfid] - max(self._path[cand_id], self._tied_at or 0.0)
+        if (cm > self.p.drift_m + self.p.drift_per_m * dist
+                or cdeg > self.p.drift_deg + self.p.drift_deg_per_m * dist):
+            self.rejected["drift"] += 1
+            return
+        agree = [s for s in self._streak if kfid - s[0] <= 2 and self._agrees(s[2], C)]
+        self._streak = agree + [(kfid, cand_id, C)]
+        need = self.p.consistency - len(self._streak)
+        if need > 0:
+            self._streak += [(k, cand_id, C) for k, T_mk in out["neighbours"] if self._agrees(
+                rigid(cand.T_wc @ T_mk @ inv_pose(mp.keyframes[k].T_wc)), C)][:need]
+        if len(self._streak) < self.p.consistency:
+            self.rejected["consistency"] += 1
+            return
+        self._streak = []
+        self._close(kf, cand, T_mq, assoc, n_inl, cm, cdeg)
 
     def _agrees(self, C1, C2, m=None, deg=None):
-        D = inv_pose(C1) @ C2
-        return (np.linalg.norm(D[:3, 3]) <= (self.p.agree_m if m is None else m)
-                and np.degrees(rotation_angle(D[:3, :3])) <= (self.p.agree_deg if deg is None
-                                                              else deg))
+        return _agrees(self.p, C1, C2, m, deg)
 
     def _candidates(self, kf):
         kfs = self.t.map.keyframes
@@ -200,61 +279,11 @@ class LoopCloser:
                 break
         return out
 
-    def _verify(self, kf, cand):
-        """Q's pose in the old map from C's neighbourhood, or None."""
-        t, mp, cam = self.t, self.t.map, self.t.cam
-        # the old place only: neighbours of C that are not recent (not Q's own map)
-        old = [k for k in sorted(cand.covisible, key=lambda k: -cand.covisible[k])
-               if k <= kf.id - self.p.min_kf_gap and k not in kf.covisible][:5]
-        group = [cand] + [mp.keyframes[k] for k in old]
-        pts = mp.points_of(group)
-        if pts.size < self.p.min_matches:
-            return None
-        fl = Features(kf.xy, kf.octave, kf.desc)
-        res = pnp_from_descriptors(fl, mp, pts, cam.K, ratio=0.75,
-                                   min_matches=self.p.min_matches, iterations=300)
-        if res is None:
-            self.rejected["geometry"] += 1
-            return None
-        T0, qi, ti = res
-        T, ok_mask = optimize_pose(T0, mp.xyz[ti], kf.xy[qi].astype(float),
-                                   kf.ur[qi].astype(float), t.inv_sigma2[kf.octave[qi]], cam)
-        if ok_mask.sum() < self.p.min_matches:
-            self.rejected["geometry"] += 1
-            return None
-        # more of the group's points, by projection from the verified pose
-        saved = t._tree
-        t._tree = None
-        assoc = t._search_projection(T, fl, kf.ur, pts, mp.desc[pts], t.p.local_radius * 2)
-        t._tree = saved
-        T2, inl2, assoc = t._pose_from_assoc(T, fl, kf.ur, assoc)
-        if inl2.size < self.p.min_inliers or grid_cells(kf.xy[inl2], cam.width,
-                                                         cam.height) < self.p.min_cells:
-            self.rejected["geometry"] += 1
-            return None
-        # the loop is measured against C's stored pose, but Q was placed on the old place's
-        # points, and those can disagree with C (moved by an earlier correction with other
-        # reference keyframes): Q's pose relative to C is taken against C refitted to its own
-        # observations of the same points. Where they disagree a lot, the old place's map is
-        # too inconsistent to measure anything against
-        T_c = self._refit(cand)
-        if T_c is None or not self._agrees(cand.T_wc, T_c, self.p.self_m, self.p.self_deg):
-            self.rejected["inconsistent"] += 1
-            return None
-        return rigid(cand.T_wc @ inv_pose(T_c) @ T2), assoc, int(inl2.size)
-
     def _refit(self, kf):
-        """A keyframe's pose from its own observations of the current map points."""
-        mp = self.t.map
-        assoc = np.where(mp.alive[np.maximum(kf.point_ids, 0)], kf.point_ids, -1)
-        if (assoc >= 0).sum() < self.p.min_matches:
-            return None
-        T, inl, _ = self.t._pose_from_assoc(kf.T_wc, Features(kf.xy, kf.octave, kf.desc),
-                                            kf.ur, assoc)
-        return T if inl.size >= self.p.min_matches else None
+        return _refit(self.t, self.p, kf)
 
     # ------------------------------------------------------------------------------------
-    def _close(self, kf, cand, T_wq, assoc, n_inl, cm, cdeg):
+    def _close(self, kf, cand, T_mq, assoc, n_inl, cm, cdeg):
         """Correct the map with the loop, then link the two places.
 
         The pose graph is solved in the background while tracking goes on in the drifted
@@ -266,9 +295,11 @@ class LoopCloser:
         would be placed on the old points (the old place's frame) while their reference
         keyframe is still in the drifted one, so the correction would move them a second time
         (living room: blocks of frames 0.14 m off after each loop)."""
-        loop = Loop(kf.id, cand.id, rigid(inv_pose(cand.T_wc) @ T_wq), n_inl, cm, cdeg,
-                    time.time())
+        loop = Loop(kf.id, cand.id, T_mq, n_inl, cm, cdeg, time.time())
         self.loops.append(loop)
+        self._tied_at = self._path[kf.id]
+        if not self.p.verify_while_pending:
+            self._queue.clear()  # (their threads' results are dropped)
         snap = self._pose_graph_problem()
         if self.p.apply_after_frames <= 0 or self._pgo_pool is None:
             new_poses, seconds = _timed_pose_graph(snap)
@@ -280,20 +311,28 @@ class LoopCloser:
                              future=self._pgo_pool.submit(_timed_pose_graph, snap))
 
     def poll(self, wait: bool = False) -> None:
-        """Call before each frame is tracked: applies a pending loop correction when its
-        frame has come (``wait``: now, e.g. at the end of the run)."""
+        """Call before each frame is tracked: applies a pending loop correction, and takes
+        the verifications, whose frame has come (``wait``: all of them now, e.g. at the end
+        of the run)."""
         pend = self._pending
-        if pend is None:
-            return
-        pend["frames"] -= 1
-        if pend["frames"] > 0 and not wait:
-            return
-        t0 = time.perf_counter()
-        new_poses, seconds = pend["future"].result()
-        self.pgo_seconds += seconds
-        self._pending = None
-        self._correct(pend["snap"], new_poses, pend["kf"], pend["cand"], pend["assoc"])
-        self.max_correct_s = max(self.max_correct_s, time.perf_counter() - t0)
+        if pend is not None:
+            pend["frames"] -= 1
+            if pend["frames"] <= 0 or wait:
+                t0 = time.perf_counter()
+                new_poses, seconds = pend["future"].result()
+                self.pgo_seconds += seconds
+                self._pending = None
+                self._correct(pend["snap"], new_poses, pend["kf"], pend["cand"], pend["assoc"])
+                self.max_correct_s = max(self.max_correct_s, time.perf_counter() - t0)
+        for e in self._queue:
+            e["frames"] -= 1
+        # in order, each at its frame, or (one correction at a time) once the pending one
+        # has landed, which is also at a fixed frame
+        while self._queue and self._pending is None and (wait or self._queue[0]["frames"] <= 0):
+            e = self._queue.popleft()
+            t0 = time.perf_counter()
+            self._take(e["job"], e["future"].result() if e["future"] is not None else None)
+            self.max_detect_s = max(self.max_detect_s, time.perf_counter() - t0)
 
     def _correct(self, snap, new_poses, kf, cand, assoc):
         """Apply a solved pose graph, then fuse the query with the old place: its matched
@@ -360,8 +399,95 @@ class LoopCloser:
             self.t.last_good = self.t.T_last
 
     def finish(self):
-        self.poll(wait=True)
+        while self._queue or self._pending is not None:
+            self.poll(wait=True)
         self.index.poll(wait=True)
+
+
+def _agrees(p, C1, C2, m=None, deg=None):
+    D = inv_pose(C1) @ C2
+    return (np.linalg.norm(D[:3, 3]) <= (p.agree_m if m is None else m)
+            and np.degrees(rotation_angle(D[:3, :3])) <= (p.agree_deg if deg is None else deg))
+
+
+def _detect(job):
+    """Verify a keyframe's candidates, best first, on the job's copies alone (so it may run
+    in another thread); for the first that verifies, also the query's recent neighbours
+    against the same old place (ORB-SLAM3's shortcut to consistency: rather than waiting for
+    the next keyframes, which may never come in a run that ends right at the revisit).
+    Returns the loop found (candidate id, the query's pose relative to it, the query's
+    associations to the old points, inliers), the neighbours' (id, pose relative to the
+    candidate) and the rejections counted (the neighbours' failures are not counted)."""
+    p, t, q = job["p"], job["view"], job["kf"]
+    rejected = dict(geometry=0, inconsistent=0)
+    out = dict(found=None, neighbours=[], rejected=rejected)
+    for cand in job["cands"]:
+        res = _verify(t, p, q, cand, job["groups"][q.id, cand.id], rejected)
+        if res is not None:
+            break
+    else:
+        return out
+    T_mq, assoc, n_inl = res
+    out["found"] = (cand.id, T_mq, assoc, n_inl)
+    for nb in job["neighbours"]:
+        r = _verify(t, p, nb, cand, job["groups"][nb.id, cand.id], {})
+        if r is not None:
+            out["neighbours"].append((nb.id, r[0]))
+    return out
+
+
+def _count(rejected, key):
+    rejected[key] = rejected.get(key, 0) + 1
+
+
+def _verify(t, p, kf, cand, pts, rejected):
+    """Q's pose relative to C, from the points ``pts`` of C's neighbourhood: (pose, Q's
+    associations, inliers) or None. ``t`` is a tracker whose map may be a
+    :class:`_MapView`."""
+    mp, cam = t.map, t.cam
+    if pts.size < p.min_matches:
+        return None
+    fl = Features(kf.xy, kf.octave, kf.desc)
+    res = pnp_from_descriptors(fl, mp, pts, cam.K, ratio=0.75,
+                               min_matches=p.min_matches, iterations=300)
+    if res is None:
+        _count(rejected, "geometry")
+        return None
+    T0, qi, ti = res
+    T, ok_mask = optimize_pose(T0, mp.xyz[ti], kf.xy[qi].astype(float),
+                               kf.ur[qi].astype(float), t.inv_sigma2[kf.octave[qi]], cam)
+    if ok_mask.sum() < p.min_matches:
+        _count(rejected, "geometry")
+        return None
+    # more of the group's points, by projection from the verified pose
+    t._tree = None
+    assoc = t._search_projection(T, fl, kf.ur, pts, mp.desc[pts], t.p.local_radius * 2)
+    t._tree = None
+    T2, inl2, assoc = t._pose_from_assoc(T, fl, kf.ur, assoc)
+    if inl2.size < p.min_inliers or grid_cells(kf.xy[inl2], cam.width,
+                                               cam.height) < p.min_cells:
+        _count(rejected, "geometry")
+        return None
+    # the loop is measured against C's stored pose, but Q was placed on the old place's
+    # points, and those can disagree with C (moved by an earlier correction with other
+    # reference keyframes): Q's pose relative to C is taken against C refitted to its own
+    # observations of the same points. Where they disagree a lot, the old place's map is
+    # too inconsistent to measure anything against
+    T_c = _refit(t, p, cand)
+    if T_c is None or not _agrees(p, cand.T_wc, T_c, p.self_m, p.self_deg):
+        _count(rejected, "inconsistent")
+        return None
+    return rigid(inv_pose(T_c) @ T2), assoc, int(inl2.size)
+
+
+def _refit(t, p, kf):
+    """A keyframe's pose from its own observations of the current map points."""
+    mp = t.map
+    assoc = np.where(mp.alive[np.maximum(kf.point_ids, 0)], kf.point_ids, -1)
+    if (assoc >= 0).sum() < p.min_matches:
+        return None
+    T, inl, _ = t._pose_from_assoc(kf.T_wc, Features(kf.xy, kf.octave, kf.desc), kf.ur, assoc)
+    return T if inl.size >= p.min_matches else None
 
 
 def _timed_pose_graph(snap):

@@ -316,12 +316,15 @@ class Tracker:
         t0 = time.perf_counter()
         job = self._pool.submit(self._extract_right, right)
         self._poll_mapping()
+        n_loops = len(self.loop.loops) if self.loop is not None else 0
         if self.loop is not None:
-            self.loop.poll()  # a loop correction solved in the background lands here
+            self.loop.poll()  # loops verified, and corrections solved, in the background land here
         fl, ur, depth = self._frame_features(left, right, job)
         self._tree = None
         info = dict(frame=frame_idx, timestamp=ts, features=len(fl),
                     stereo=int((depth > 0).sum()), keyframe=False)
+        if self.loop is not None and len(self.loop.loops) > n_loops:
+            info["loop"] = True
         if self.state in (None, LOST):
             base = self.last_good if self.state == LOST else np.eye(4)
             if self._initialise(frame_idx, ts, fl, ur, depth, base):
@@ -374,7 +377,7 @@ class Tracker:
             if self.loop is not None:
                 n_loops = len(self.loop.loops)
                 self.loop.on_keyframe(kf)
-                info["loop"] = len(self.loop.loops) > n_loops
+                info["loop"] = info.get("loop", False) or len(self.loop.loops) > n_loops
                 info["pose"] = kf.T_wc.copy()  # a correction may have moved it
             info["keyframe"] = True
             assoc = kf.point_ids
