@@ -245,8 +245,7 @@ def test_loop_verified_on_a_copy_and_taken_at_a_fixed_frame():
     lc._candidates = lambda kf: [mp.keyframes[0]] if kf.id == 1 else []
     lc.on_keyframe(mp.keyframes[0])
     lc.on_keyframe(mp.keyframes[1])
-    lc._queue.popleft()  # keyframe 0's (nothing to verify)
-    lc._queue[0]["future"].result()  # long finished...
+    lc._queue[-1]["future"].result()  # long finished...
     for _ in range(2):
         lc.poll()
         assert not lc.loops  # ... but not taken before its frame

@@ -210,7 +210,6 @@ class LoopCloser:
         ids = np.unique(np.concatenate(ids))
         view = copy.copy(self.t)  # the tracker's matching and pose code, on the copied points
         view.map = _MapView(mp, ids)
-        view._tree = None
         job.update(cands=[_kf_snapshot(c) for c in cands], groups=groups, view=view,
                    neighbours=[_kf_snapshot(q) for q in queries[1:]])
         return job
@@ -218,18 +217,15 @@ class LoopCloser:
     def _take(self, job, out) -> None:
         """The outcome of a keyframe's verification, in the tracking thread: counted, checked
         for consistency with the recent ones, and closed as a loop when it holds."""
-        if job["cands"]:
-            self.t.map.visible[job["view"].map.ids] += job["view"].map.visible[
-                job["view"].map.ids]
         kfid = job["kf"].id
+        if out is not None:
+            seen = job["view"].map
+            self.t.map.visible[seen.ids] += seen.visible[seen.ids]
+            for k, v in out["rejected"].items():
+                self.rejected[k] += v
         if out is None or out["found"] is None:
-            if out is not None:
-                for k, v in out["rejected"].items():
-                    self.rejected[k] += v
             self._streak = [s for s in self._streak if kfid - s[0] <= 2]
             return
-        for k, v in out["rejected"].items():
-            self.rejected[k] += v
         # the correction, in the map as it is now (a correction may have landed since the
         # loop was verified: its measurement, relative, still holds)
         mp = self.t.map
@@ -460,9 +456,8 @@ def _verify(t, p, kf, cand, pts, rejected):
         _count(rejected, "geometry")
         return None
     # more of the group's points, by projection from the verified pose
-    t._tree = None
+    t._tree = None  # the view's own: built for this keyframe's features
     assoc = t._search_projection(T, fl, kf.ur, pts, mp.desc[pts], t.p.local_radius * 2)
-    t._tree = None
     T2, inl2, assoc = t._pose_from_assoc(T, fl, kf.ur, assoc)
     if inl2.size < p.min_inliers or grid_cells(kf.xy[inl2], cam.width,
                                                cam.height) < p.min_cells:

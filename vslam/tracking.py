@@ -375,9 +375,8 @@ class Tracker:
             self.T_last = kf.T_wc.copy()
             info["pose"] = kf.T_wc.copy()
             if self.loop is not None:
-                n_loops = len(self.loop.loops)
                 self.loop.on_keyframe(kf)
-                info["loop"] = info.get("loop", False) or len(self.loop.loops) > n_loops
+                info["loop"] = len(self.loop.loops) > n_loops  # at poll or just now
                 info["pose"] = kf.T_wc.copy()  # a correction may have moved it
             info["keyframe"] = True
             assoc = kf.point_ids
