@@ -153,7 +153,7 @@ def test_background_correction_lands_later_and_moves_newer_keyframes():
     new = snap["poses"].copy()
     new[1, 1, 3] += 0.5
     fut = Future()
-    fut.set_result((new, 0.01))
+    fut.set_result(dict(poses=new, seconds=np.array(0.01)))
     lc._pending = dict(snap=snap, kf=mp.keyframes[1], cand=mp.keyframes[0],
                        assoc=np.full(1, -1), frames=3, future=fut)
     lc.poll()
@@ -254,3 +254,45 @@ def test_loop_verified_on_a_copy_and_taken_at_a_fixed_frame():
     assert abs(lc.loops[0].correction_m - 0.1) < 0.02  # it undoes the 0.1 m drift
     lc.finish()
     assert lc._pending is None and not lc._queue
+
+
+def test_pose_graph_solved_in_a_helper_process_as_here():
+    """GTSAM holds the GIL while it solves, so a loop's pose graph goes to a helper process:
+    the main thread runs on meanwhile, and the answer is the one solved here."""
+    import time
+
+    from vslam.geometry import make_pose
+    from vslam.loop import solve_pose_graph
+    from vslam.worker import SolverProcess
+    rng = np.random.default_rng(0)
+    n = 1500  # a drifted circle of keyframes, closed by one loop edge
+    th = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    from scipy.spatial.transform import Rotation
+    poses = np.stack([make_pose(Rotation.from_euler("zx", [a, 0.0004 * k]).as_matrix(),
+                                [10 * np.cos(a), 10 * np.sin(a) + 0.002 * k, 0])
+                      for k, a in enumerate(th)])
+    edges = np.stack([np.arange(n - 1), np.arange(1, n)], 1)
+    truth_last = make_pose(Rotation.from_euler("z", th[-1]).as_matrix(),
+                           [10 * np.cos(th[-1]), 10 * np.sin(th[-1]), 0])
+    Z = np.linalg.inv(truth_last) @ poses[0]  # the loop: from n-1 to 0, without the drift
+    Z[:3, 3] += rng.normal(0, 0.001, 3)
+    a = dict(poses=poses, edges=edges, odom=np.ones(n - 1, bool), loops_ij=np.array([[n - 1, 0]]),
+             loops_Z=Z[None], sigmas=np.array([0.02, 0.5]))
+    here = solve_pose_graph(a)
+    proc = SolverProcess()
+    try:
+        gaps, last = [], time.perf_counter()
+        fut = proc.submit("pose_graph", a)
+        while not fut.done():  # the main thread is never stopped for long
+            time.sleep(0.002)
+            now = time.perf_counter()
+            gaps.append(now - last)
+            last = now
+        there = fut.result()
+        assert proc.fallbacks == 0
+    finally:
+        proc.close()
+    print(here["seconds"], max(gaps))
+    assert max(gaps) < 0.1 < float(here["seconds"])  # (a solve long enough to tell)
+    assert np.array_equal(here["poses"], there["poses"])
+    assert np.linalg.norm(there["poses"][-1][:3, 3] - poses[-1][:3, 3]) > 1.0  # it moved

@@ -7,7 +7,9 @@ lap (every revisit lap should get ≥ 1), false loops (a loop whose measured rel
 the ground truth by > 0.3 m or > 5°), ATE over all laps with and without closing (target:
 with ≤ 1/3 of without, and ≤ ORB-SLAM3's), time per frame, and the longest the tracking thread
 was held by loop closing at once (detection, verification, applying a correction) beside the
-median frame time.
+median frame time, and the longest and 99th-percentile frame times with and without loop
+closing (a background thread that holds the GIL stops tracking without being counted as a
+hold; these show it).
 """
 from __future__ import annotations
 
@@ -49,7 +51,9 @@ def run(seq, loops: bool):
                 keyframes=s["keyframes"], pose_graph_s=s["pose_graph_s"],
                 loop_max_block_s=s["loop_max_block_s"],
                 loop_max_detect_s=s["loop_max_detect_s"], loop_max_correct_s=s["loop_max_correct_s"],
-                median_frame_s=float(np.median(frame_s)) if frame_s else None)
+                median_frame_s=float(np.median(frame_s)) if frame_s else None,
+                max_frame_s=float(np.max(frame_s)) if frame_s else None,
+                p99_frame_s=float(np.percentile(frame_s, 99)) if frame_s else None)
 
 
 def main(argv=None) -> int:
@@ -98,6 +102,10 @@ def main(argv=None) -> int:
               f"(detection {w['loop_max_detect_s']:.3f}, correction {w['loop_max_correct_s']:.3f};"
               f" median frame {w['median_frame_s']:.3f} s; pose graphs "
               f"{w['pose_graph_s']:.1f} s in the background)")
+        wo = r["without_loops"]
+        print(f"{'':<14} longest frame {w['max_frame_s']:.3f} s, 99th percentile "
+              f"{w['p99_frame_s']:.3f} s (without loop closing {wo['max_frame_s']:.3f}, "
+              f"{wo['p99_frame_s']:.3f} s): what any thread holding the GIL adds shows here")
     write_json(Path(args.out) / "bench_loops.json", dict(benchmark="bench_loops", results=rows))
     print(f"wrote {Path(args.out) / 'bench_loops.json'}")
     return 0

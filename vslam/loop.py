@@ -6,8 +6,9 @@ keyframe.
 Tracking is held only for the bookkeeping: the tracking thread picks a new keyframe's
 candidates and copies what verifying them will read (:class:`_MapView`); verification runs in
 a background thread and its outcome is taken a fixed number of frames later
-(``LoopParams.verify_after_frames``); an accepted loop's pose graph is solved in another and
-applied a fixed number of frames after that (``apply_after_frames``). Fixed frames, not "when
+(``LoopParams.verify_after_frames``); an accepted loop's pose graph is solved in a helper
+process (:mod:`vslam.worker`: GTSAM holds the GIL, so in a thread it would stop tracking for the
+whole solve) and applied a fixed number of frames after that (``apply_after_frames``). Fixed frames, not "when
 the thread is done", so that runs repeat exactly.
 
 Verification of a candidate keyframe C for the new keyframe Q: Q's features are matched by
@@ -36,6 +37,7 @@ from .geometry import inv_pose, rigid, rotation_angle
 from .optimize import optimize_pose
 from .place import PlaceIndex
 from .tracking import pnp_from_descriptors
+from .worker import SolverProcess
 
 
 @dataclass
@@ -136,7 +138,8 @@ class LoopCloser:
         self.p = params or LoopParams()
         self._pool = ThreadPoolExecutor(1) if background else None
         self.index = PlaceIndex(pool=self._pool)  # vocabulary (re)training in the background
-        self._pgo_pool = ThreadPoolExecutor(1) if background else None  # pose graphs
+        # pose graphs: in a helper process (GTSAM holds the GIL while it solves)
+        self._solver = SolverProcess() if background and self.p.apply_after_frames > 0 else None
         self._verify_pool = ThreadPoolExecutor(1) if background else None  # verification
         self._queue = deque()  # keyframes' verifications, in order, not taken yet
         self._pending = None  # an accepted loop whose correction is not applied yet
@@ -297,14 +300,14 @@ class LoopCloser:
         if not self.p.verify_while_pending:
             self._queue.clear()  # (their threads' results are dropped)
         snap = self._pose_graph_problem()
-        if self.p.apply_after_frames <= 0 or self._pgo_pool is None:
-            new_poses, seconds = _timed_pose_graph(snap)
-            self.pgo_seconds += seconds
-            self._correct(snap, new_poses, kf, cand, assoc)
+        if self.p.apply_after_frames <= 0 or self._solver is None:
+            res = solve_pose_graph(snap)
+            self.pgo_seconds += float(res["seconds"])
+            self._correct(snap, res["poses"], kf, cand, assoc)
             return
         self._pending = dict(snap=snap, kf=kf, cand=cand, assoc=assoc,
                              frames=self.p.apply_after_frames,
-                             future=self._pgo_pool.submit(_timed_pose_graph, snap))
+                             future=self._solver.submit("pose_graph", snap))
 
     def poll(self, wait: bool = False) -> None:
         """Call before each frame is tracked: applies a pending loop correction, and takes
@@ -315,10 +318,10 @@ class LoopCloser:
             pend["frames"] -= 1
             if pend["frames"] <= 0 or wait:
                 t0 = time.perf_counter()
-                new_poses, seconds = pend["future"].result()
-                self.pgo_seconds += seconds
+                res = pend["future"].result()
+                self.pgo_seconds += float(res["seconds"])
                 self._pending = None
-                self._correct(pend["snap"], new_poses, pend["kf"], pend["cand"], pend["assoc"])
+                self._correct(pend["snap"], res["poses"], pend["kf"], pend["cand"], pend["assoc"])
                 self.max_correct_s = max(self.max_correct_s, time.perf_counter() - t0)
         for e in self._queue:
             e["frames"] -= 1
@@ -334,7 +337,7 @@ class LoopCloser:
         """Apply a solved pose graph, then fuse the query with the old place: its matched
         features now see the old points (in the old place's frame, where the correction has
         just moved the query too). Nothing is done when the solve failed."""
-        if new_poses is None:
+        if len(new_poses) == 0:
             return
         self._apply(snap, new_poses)
         mp = self.t.map
@@ -366,17 +369,23 @@ class LoopCloser:
         mp.update_covisibility(kf, old_group)
 
     def _pose_graph_problem(self):
+        """The pose graph as arrays (see :func:`solve_pose_graph`): odometry between
+        consecutive keyframes and covisibility edges measured from the current poses, and
+        every loop closed so far."""
         kfs = self.t.map.keyframes
-        edges = []
-        for k in range(1, len(kfs)):
-            edges.append((k - 1, k, "odom"))
+        edges = [(k - 1, k) for k in range(1, len(kfs))]
+        n_odom = len(edges)
         for kf in kfs:
             for o, w in kf.covisible.items():
                 if o < kf.id - 1 and w >= self.p.covis_edges:
-                    edges.append((o, kf.id, "covis"))
-        poses = np.stack([k.T_wc for k in kfs])
-        loops = [(lp.match, lp.query, lp.T_match_query) for lp in self.loops]
-        return dict(poses=poses, edges=edges, loops=loops, p=self.p)
+                    edges.append((o, kf.id))
+        return dict(poses=np.stack([k.T_wc for k in kfs]),
+                    edges=np.array(edges, np.int64).reshape(-1, 2),
+                    odom=np.arange(len(edges)) < n_odom,
+                    loops_ij=np.array([(lp.match, lp.query) for lp in self.loops],
+                                      np.int64).reshape(-1, 2),
+                    loops_Z=np.array([lp.T_match_query for lp in self.loops]).reshape(-1, 4, 4),
+                    sigmas=np.array([self.p.odom_sigma_m, self.p.odom_sigma_deg]))
 
     def _apply(self, snap, new_poses):
         mp, kfs = self.t.map, self.t.map.keyframes
@@ -398,6 +407,9 @@ class LoopCloser:
         while self._queue or self._pending is not None:
             self.poll(wait=True)
         self.index.poll(wait=True)
+        if self._solver is not None:
+            self._solver.close()
+            self._solver = None
 
 
 def _agrees(p, C1, C2, m=None, deg=None):
@@ -485,38 +497,36 @@ def _refit(t, p, kf):
     return T if inl.size >= p.min_matches else None
 
 
-def _timed_pose_graph(snap):
-    t0 = time.perf_counter()
-    res = _solve_pose_graph(snap)
-    return res, time.perf_counter() - t0
-
-
-def _solve_pose_graph(snap):
-    """All keyframes, odometry and covisibility edges from the current estimate, loop edges
-    measured; keyframe 0 fixed; Levenberg–Marquardt."""
+def solve_pose_graph(a: dict) -> dict:
+    """All keyframes (``poses``), the ``edges`` measured from them (odometry where ``odom``,
+    else covisibility, twice the odometry sigmas), loop edges ``loops_ij`` measured
+    (``loops_Z``); keyframe 0 fixed; Levenberg–Marquardt. Returns the optimised ``poses``
+    (none when the solve failed) and the ``seconds`` it took. Arrays in, arrays out: it runs
+    in the helper process (:mod:`vslam.worker`)."""
     import gtsam
-    p = snap["p"]
+    t0 = time.perf_counter()
+    P = a["poses"]
     g = gtsam.NonlinearFactorGraph()
     v = gtsam.Values()
-    for k, T in enumerate(snap["poses"]):
+    for k, T in enumerate(P):
         v.insert(k, gtsam.Pose3(T))
-    sig = np.r_[[np.radians(p.odom_sigma_deg)] * 3, [p.odom_sigma_m] * 3]
+    sigma_m, sigma_deg = (float(x) for x in a["sigmas"])
+    sig = np.r_[[np.radians(sigma_deg)] * 3, [sigma_m] * 3]
     odom = gtsam.noiseModel.Diagonal.Sigmas(sig)
     covis = gtsam.noiseModel.Diagonal.Sigmas(sig * 2)
     loop = gtsam.noiseModel.Diagonal.Sigmas(sig)  # verified: no robust kernel (it would
     # down-weight exactly the large corrections a loop exists to make)
-    P = snap["poses"]
-    for i, j, kind in snap["edges"]:  # measured from the snapshot's poses
+    for (i, j), is_odom in zip(a["edges"].tolist(), a["odom"].tolist()):
         g.add(gtsam.BetweenFactorPose3(i, j, gtsam.Pose3(rigid(inv_pose(P[i]) @ P[j])),
-                                       odom if kind == "odom" else covis))
-    for i, j, Z in snap["loops"]:
+                                       odom if is_odom else covis))
+    for (i, j), Z in zip(a["loops_ij"].tolist(), a["loops_Z"]):
         g.add(gtsam.BetweenFactorPose3(i, j, gtsam.Pose3(Z), loop))
-    g.add(gtsam.PriorFactorPose3(0, gtsam.Pose3(snap["poses"][0]),
-                                 gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)))
+    g.add(gtsam.PriorFactorPose3(0, gtsam.Pose3(P[0]), gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)))
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(50)
     try:
         res = gtsam.LevenbergMarquardtOptimizer(g, v, params).optimize()
+        out = np.stack([res.atPose3(k).matrix() for k in range(len(P))])
     except RuntimeError:
-        return None
-    return np.stack([res.atPose3(k).matrix() for k in range(len(snap["poses"]))])
+        out = np.zeros((0, 4, 4))
+    return dict(poses=out, seconds=np.array(time.perf_counter() - t0))

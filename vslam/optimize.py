@@ -263,7 +263,8 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
     ``pose_prior`` (degrees, metres, max turn degrees): a solve that turns a free keyframe by
     more than max turn is done again with a weak prior of those sigmas on the free poses.
     ``relative_tol``: LM stops when an iteration lowers the error by less than this fraction.
-    Touches nothing but ``prob`` (GTSAM releases the GIL while it optimises)."""
+    Touches nothing but ``prob`` (GTSAM holds the GIL while it optimises: in a thread it
+    runs no faster, see :mod:`vslam.worker`)."""
     import gtsam
     from gtsam.symbol_shorthand import L, X
     K = gtsam.Cal3_S2Stereo(cam.fx, cam.fy, 0.0, cam.cx, cam.cy, cam.baseline)

@@ -111,7 +111,8 @@ class TrackerParams:
     # keyframe ATE after round 1 / 2 / 3: 0.0254 / 0.0208 / 0.0194 m (10, 8, 5 iterations)
     global_ba_max_depth_baselines: float = 1000.0  # points further away are left out of it
     loop: object = None  # LoopParams (None = defaults)
-    async_mapping: bool = False  # local BA in a background thread (on 2 cores: no faster, and not deterministic)
+    async_mapping: bool = False  # local BA in a background thread (no faster: GTSAM holds
+    # the GIL; and not deterministic)
 
 
 class Tracker:
@@ -442,7 +443,7 @@ class Tracker:
     def _local_mapping(self, kf):
         """Local BA over the new keyframe and its best covisible ones; keyframes outside the
         window that see the same points hold them in place (fixed). In a background thread when
-        ``async_mapping`` (GTSAM releases the GIL), else here and now; one BA at a time, and a
+        ``async_mapping`` (GTSAM holds the GIL: no faster), else here and now; one BA at a time, and a
         keyframe that arrives meanwhile gets the next one."""
         if self._ba is not None:
             self._ba_pending = kf
