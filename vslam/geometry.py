@@ -51,12 +51,15 @@ def orthonormalize(R: np.ndarray) -> np.ndarray:
 
 
 def rigid(T: np.ndarray) -> np.ndarray:
-    """A 4×4 pose with its rotation projected back onto SO(3). Products of poses drift off it;
-    ``inv_pose`` (a transpose) then stops being an inverse and the drift feeds on itself."""
-    U, _, Vt = np.linalg.svd(T[:3, :3])
+    """A 4×4 pose (or a stack, N×4×4) with its rotation projected back onto SO(3). Products of
+    poses drift off it; ``inv_pose`` (a transpose) then stops being an inverse and the drift
+    feeds on itself."""
+    U, _, Vt = np.linalg.svd(T[..., :3, :3])
+    D = np.ones(U.shape[:-1])
+    D[..., 2] = np.linalg.det(U @ Vt)
     out = np.array(T, dtype=np.float64)
-    out[:3, :3] = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
-    out[3] = (0.0, 0.0, 0.0, 1.0)
+    out[..., :3, :3] = (U * D[..., None, :]) @ Vt
+    out[..., 3, :] = (0.0, 0.0, 0.0, 1.0)
     return out
 
 

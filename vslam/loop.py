@@ -390,14 +390,17 @@ class LoopCloser:
     def _apply(self, snap, new_poses):
         mp, kfs = self.t.map, self.t.map.keyframes
         old = snap["poses"]
-        delta = [rigid(new_poses[k] @ inv_pose(old[k])) for k in range(len(old))]
+        delta = rigid(new_poses @ inv_pose(old))
         T_last_kf_before = kfs[-1].T_wc.copy()
-        for k, kf in enumerate(kfs):  # keyframes made while it was solved: as the last one
-            kf.T_wc = rigid(delta[min(k, len(old) - 1)] @ kf.T_wc)
+        # keyframes made while it was solved move as the last one solved
+        moved = rigid(delta[np.minimum(np.arange(len(kfs)), len(old) - 1)]
+                      @ np.stack([kf.T_wc for kf in kfs]))
+        for kf, T in zip(kfs, moved):
+            kf.T_wc = T
         # map points move with their reference (first) keyframe
         live = mp.live_points
         ref = np.minimum(mp.first_kf[live], len(old) - 1)
-        D = np.stack(delta)[ref]
+        D = delta[ref]
         mp.xyz[live] = np.einsum("nij,nj->ni", D[:, :3, :3], mp.xyz[live]) + D[:, :3, 3]
         if self.t.T_last is not None:
             self.t.T_last = rigid(kfs[-1].T_wc @ inv_pose(T_last_kf_before) @ self.t.T_last)
@@ -516,9 +519,10 @@ def solve_pose_graph(a: dict) -> dict:
     covis = gtsam.noiseModel.Diagonal.Sigmas(sig * 2)
     loop = gtsam.noiseModel.Diagonal.Sigmas(sig)  # verified: no robust kernel (it would
     # down-weight exactly the large corrections a loop exists to make)
-    for (i, j), is_odom in zip(a["edges"].tolist(), a["odom"].tolist()):
-        g.add(gtsam.BetweenFactorPose3(i, j, gtsam.Pose3(rigid(inv_pose(P[i]) @ P[j])),
-                                       odom if is_odom else covis))
+    E = a["edges"]
+    rel = rigid(inv_pose(P[E[:, 0]]) @ P[E[:, 1]])  # measured from the poses given
+    for (i, j), Z, is_odom in zip(E.tolist(), rel, a["odom"].tolist()):
+        g.add(gtsam.BetweenFactorPose3(i, j, gtsam.Pose3(Z), odom if is_odom else covis))
     for (i, j), Z in zip(a["loops_ij"].tolist(), a["loops_Z"]):
         g.add(gtsam.BetweenFactorPose3(i, j, gtsam.Pose3(Z), loop))
     g.add(gtsam.PriorFactorPose3(0, gtsam.Pose3(P[0]), gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)))
