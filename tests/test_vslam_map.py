@@ -371,6 +371,82 @@ def test_ba_turning_a_keyframe_far_is_solved_again_with_a_weak_prior():
     assert _turned(ba_problem(kfs, {0, 1}, mp), v) == pytest.approx(5.0, abs=1e-6)
 
 
+def test_local_ba_in_the_helper_process_is_the_ba_solved_here():
+    """``mapping_after_frames`` sends local BAs to the helper process (GTSAM holds the GIL:
+    in a thread it would stop tracking): through its arrays, the same poses, points,
+    outliers, iterations and weak-prior flag as solved here."""
+    from vslam.map import Map
+    from vslam.optimize import ba_problem, ba_result, ba_task, solve_ba
+    from vslam.worker import SolverProcess
+    rng = np.random.default_rng(5)
+    cam, Pw = _scene(rng, 200)
+    mp = Map()
+    ids = mp.add_points(Pw, np.zeros((len(Pw), 32), np.uint8), 0)
+    kfs = []
+    for k in range(3):
+        T = make_pose(np.eye(3), [0.3 * k, 0, 0.1 * k])
+        uv, ur = _observe(cam, T, Pw, rng, noise=0.3)
+        uv[:5] += 40.0  # a few outliers
+        guess = T.copy()
+        if k == 2:
+            guess[:3, :3] = Rotation.from_rotvec([0, np.radians(5), 0]).as_matrix()
+        kfs.append(_keyframe(mp, k, guess, uv, ur, ids.copy()))
+    args = (cam, np.ones(8), 20, (1.0, 0.1, 2.0))
+    here_prob = ba_problem(kfs, {0}, mp)
+    here = solve_ba(here_prob, *args)
+    proc = SolverProcess()
+    try:
+        there_prob = ba_problem(kfs, {0}, mp)
+        there = ba_result(there_prob, proc.call("bundle_adjustment", ba_task(there_prob, *args)))
+        assert proc.fallbacks == 0
+    finally:
+        proc.close()
+    assert here_prob.held and there_prob.held and here_prob.iterations == there_prob.iterations
+    assert sorted(here.poses) == sorted(there.poses) == [1, 2]
+    for k in here.poses:
+        assert np.array_equal(here.poses[k][1], there.poses[k][1])
+    assert np.array_equal(here.xyz, there.xyz) and np.array_equal(here.points, there.points)
+    assert np.array_equal(here.outliers, there.outliers) and len(here.outliers) >= 10
+
+
+def test_helper_ba_lands_at_its_frame_and_never_across_a_loop_correction():
+    """A BA in the helper process is applied just before the ``mapping_after_frames``-th frame
+    after it started (the same frame in every run); one solved across a loop correction is
+    dropped, since writing it back would undo the correction where it moved."""
+    from concurrent.futures import Future
+
+    from vslam.map import Map
+    from vslam.optimize import ba_problem, ba_task, solve_ba_arrays
+    from vslam.tracking import Tracker, TrackerParams
+    rng = np.random.default_rng(6)
+    cam, Pw = _scene(rng, 200)
+    truth = make_pose(np.eye(3), [0.3, 0, 0.1])
+    for correct in (False, True):
+        t = Tracker(cam, TrackerParams(loop_closing=False, mapping_after_frames=2))
+        t.map = mp = Map()
+        ids = mp.add_points(Pw, np.zeros((len(Pw), 32), np.uint8), 0)
+        kfs = [_keyframe(mp, 0, np.eye(4), *_observe(cam, np.eye(4), Pw, rng), ids.copy())]
+        guess = truth.copy()
+        guess[:3, 3] += [0.05, 0.0, 0.0]
+        kfs.append(_keyframe(mp, 1, guess, *_observe(cam, truth, Pw, rng), ids.copy()))
+        prob = ba_problem(kfs, {0}, mp)
+        fut = Future()
+        fut.set_result(solve_ba_arrays(ba_task(prob, cam, t.inv_sigma2, 10)))
+        t._ba = [prob, fut, 1, 2, t.n_corrections]
+        t._poll_mapping()
+        assert t._ba is not None and np.array_equal(kfs[1].T_wc, guess)  # not yet
+        if correct:
+            t.n_corrections += 1  # (what a loop correction landing now does)
+        t._poll_mapping()
+        assert t._ba is None
+        moved = np.linalg.norm(kfs[1].T_wc[:3, 3] - truth[:3, 3])
+        if correct:
+            assert np.array_equal(kfs[1].T_wc, guess) and t.n_ba_dropped == 1
+        else:
+            assert moved < 0.01 and t.n_ba_dropped == 0
+        t.finish()
+
+
 def test_maps_a_rendered_stretch(stretch, tmp_path):
     """The whole command on 100 frames (about 4 m with a turn): it keeps tracking, writes every
     output, and the trajectory's ATE stays under 1.5 % of the path length. Why that bound:

@@ -389,6 +389,7 @@ class LoopCloser:
 
     def _apply(self, snap, new_poses):
         mp, kfs = self.t.map, self.t.map.keyframes
+        self.t.n_corrections += 1
         old = snap["poses"]
         delta = rigid(new_poses @ inv_pose(old))
         T_last_kf_before = kfs[-1].T_wc.copy()

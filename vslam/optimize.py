@@ -332,6 +332,54 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
     return BAResult(poses, prob.points, xyz, np.concatenate(outliers))
 
 
+def ba_task(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray, iterations: int = 8,
+            pose_prior: tuple | None = None, relative_tol: float = 1e-5) -> dict:
+    """:func:`solve_ba`'s arguments as arrays, for the helper process (:mod:`vslam.worker`)."""
+    ids = sorted(prob.poses)
+    return dict(pose_ids=np.array(ids, np.int64), pose_T=np.stack([prob.poses[k] for k in ids]),
+                fixed=np.array(sorted(prob.fixed), np.int64), points=prob.points, xyz=prob.xyz,
+                kf=prob.kf, pid=prob.pid, u=prob.u, v=prob.v, ur=prob.ur, level=prob.level,
+                cam=np.array([cam.fx, cam.fy, cam.cx, cam.cy, cam.baseline or 0.0,
+                              cam.bf or 0.0]),
+                inv_sigma2=np.asarray(inv_sigma2_levels, np.float64),
+                iterations=np.array(iterations), relative_tol=np.array(relative_tol),
+                pose_prior=np.array(pose_prior if pose_prior is not None else [], np.float64))
+
+
+def solve_ba_arrays(a: dict) -> dict:
+    """:func:`solve_ba` on :func:`ba_task`'s arrays; the result as arrays (read back with
+    :func:`ba_result`)."""
+    from types import SimpleNamespace
+    fx, fy, cx, cy, baseline, bf = (float(x) for x in a["cam"])
+    cam = SimpleNamespace(fx=fx, fy=fy, cx=cx, cy=cy, baseline=baseline, bf=bf or None)
+    n = len(a["kf"])
+    prob = BAProblem(poses={int(k): T for k, T in zip(a["pose_ids"], a["pose_T"])},
+                     fixed=set(a["fixed"].tolist()), points=a["points"], xyz=a["xyz"],
+                     kf=a["kf"], feat=np.zeros(n, np.int64), pid=a["pid"], u=a["u"], v=a["v"],
+                     ur=a["ur"], level=a["level"])
+    pp = a["pose_prior"]
+    res = solve_ba(prob, cam, a["inv_sigma2"], int(a["iterations"]),
+                   tuple(pp.tolist()) if len(pp) else None, float(a["relative_tol"]))
+    if res is None:
+        return dict(ok=np.array(False))
+    ids = sorted(res.poses)
+    return dict(ok=np.array(True), moved=np.array(ids, np.int64),
+                T_old=np.array([res.poses[k][0] for k in ids]).reshape(-1, 4, 4),
+                T_new=np.array([res.poses[k][1] for k in ids]).reshape(-1, 4, 4),
+                points=res.points, xyz=res.xyz, outliers=res.outliers.astype(np.int64),
+                iterations=np.array(prob.iterations), held=np.array(prob.held))
+
+
+def ba_result(prob: BAProblem, a: dict) -> BAResult | None:
+    """:func:`solve_ba_arrays`'s reply as the :class:`BAResult` of ``prob`` (whose
+    ``iterations`` and ``held`` it sets, as :func:`solve_ba` does)."""
+    if not bool(a["ok"]):
+        return None
+    prob.iterations, prob.held = int(a["iterations"]), bool(a["held"])
+    poses = {int(k): (T0, T1) for k, T0, T1 in zip(a["moved"], a["T_old"], a["T_new"])}
+    return BAResult(poses, a["points"], a["xyz"], a["outliers"])
+
+
 def _turned(prob: BAProblem, result) -> float:
     """The largest rotation (degrees) of a free keyframe between ``prob`` and a GTSAM result."""
     from gtsam.symbol_shorthand import X

@@ -88,6 +88,7 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
                               T_match_query=lp.T_match_query.tolist()))
     summary = dict(frames=n, keyframes=len(kfs), map_points=int(tracker.map.alive.sum()),
                    two_view_points=tracker.n_triangulated, ba_held=tracker.n_ba_held,
+                   ba_dropped=tracker.n_ba_dropped,
                    fused_observations=tracker.n_fused_obs, merged_points=tracker.n_merged,
                    loop_fused_observations=tracker.loop.fused if tracker.loop else 0,
                    loop_merged_points=tracker.loop.merged if tracker.loop else 0,

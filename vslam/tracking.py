@@ -15,7 +15,8 @@ from scipy.spatial import cKDTree
 from .features import Features, ORBExtractor, ORBParams, hamming, stereo_match
 from .geometry import inv_pose, rigid, rotation_angle
 from .map import KeyFrame, Map
-from .optimize import apply_ba, ba_problem, drop_gross_outliers, optimize_pose, solve_ba
+from .optimize import (apply_ba, ba_problem, ba_result, ba_task, drop_gross_outliers,
+                       optimize_pose, solve_ba)
 from .triangulate import TriangulationParams, triangulate_pair
 
 OK, LOST, INIT = "tracking", "lost", "initialised"
@@ -111,8 +112,10 @@ class TrackerParams:
     # keyframe ATE after round 1 / 2 / 3: 0.0254 / 0.0208 / 0.0194 m (10, 8, 5 iterations)
     global_ba_max_depth_baselines: float = 1000.0  # points further away are left out of it
     loop: object = None  # LoopParams (None = defaults)
-    async_mapping: bool = False  # local BA in a background thread (no faster: GTSAM holds
-    # the GIL; and not deterministic)
+    mapping_after_frames: int = 0  # local BA solved in the helper process (vslam.worker),
+    # beside tracking, and applied just before this many more frames are tracked, waiting if
+    # it is not done (the same frame in every run); a keyframe made meanwhile gets the next
+    # BA. 0 = solved here and now (tracking waits). Not a thread: GTSAM holds the GIL
 
 
 class Tracker:
@@ -127,9 +130,14 @@ class Tracker:
         self.extract = ORBExtractor(orb)
         self._extract_right = ORBExtractor(orb)  # its own OpenCV object: runs in a thread
         self._pool = ThreadPoolExecutor(1)  # OpenCV releases the GIL: right image alongside
-        self._ba_pool = ThreadPoolExecutor(1) if self.p.async_mapping else None
-        self._ba = None  # (problem, future, keyframe id) of the BA in flight
+        self._solver = None  # the helper process, for mapping_after_frames > 0
+        if self.p.mapping_after_frames > 0:
+            from .worker import SolverProcess
+            self._solver = SolverProcess()
+        self._ba = None  # [problem, future, keyframe id, frames left] of the BA in flight
         self._ba_pending = None
+        self.n_corrections = 0  # loop corrections applied to the map (see _finish_ba)
+        self.n_ba_dropped = 0  # BAs solved across a loop correction, not applied
         self.loop = None
         if self.p.loop_closing:
             from .loop import LoopCloser
@@ -442,9 +450,9 @@ class Tracker:
 
     def _local_mapping(self, kf):
         """Local BA over the new keyframe and its best covisible ones; keyframes outside the
-        window that see the same points hold them in place (fixed). In a background thread when
-        ``async_mapping`` (GTSAM holds the GIL: no faster), else here and now; one BA at a time, and a
-        keyframe that arrives meanwhile gets the next one."""
+        window that see the same points hold them in place (fixed). In the helper process when
+        ``mapping_after_frames`` > 0, else here and now; one BA at a time, and a keyframe that
+        arrives meanwhile gets the next one."""
         if self._ba is not None:
             self._ba_pending = kf
             return
@@ -479,10 +487,12 @@ class Tracker:
         args = (prob, self.cam, self.inv_sigma2, 8,
                 (self.p.ba_pose_prior_deg, self.p.ba_pose_prior_m, self.p.ba_max_turn_deg)
                 if self.p.ba_pose_prior_deg > 0 else None, self.p.ba_relative_tol)
-        job = self._ba_pool.submit(solve_ba, *args) if self._ba_pool is not None else None
-        self._ba = (prob, job, kf.id)
-        if job is None:
+        if self._solver is None:
+            self._ba = [prob, None, kf.id, 0, self.n_corrections]
             self._finish_ba(solve_ba(*args))
+            return
+        self._ba = [prob, self._solver.submit("bundle_adjustment", ba_task(*args)), kf.id,
+                    self.p.mapping_after_frames, self.n_corrections]
 
     def _min_stereo_disparity(self) -> float:
         """Disparity (pixels) under which a BA observation is a monocular factor."""
@@ -577,16 +587,24 @@ class Tracker:
             self.last_frame = (fl, self.map.resolve(assoc))
 
     def _poll_mapping(self, wait: bool = False):
-        """Apply a finished background BA (and start the pending one)."""
-        while self._ba is not None and self._ba[1] is not None and (wait or self._ba[1].done()):
-            self._finish_ba(self._ba[1].result())
-            if not wait:
-                break
+        """Call before each frame is tracked: applies the BA in the helper process when its
+        frame has come (and starts the pending one); ``wait``: all of them now."""
+        if self._ba is None:
+            return
+        self._ba[3] -= 1
+        while self._ba is not None and (wait or self._ba[3] <= 0):
+            prob = self._ba[0]
+            self._finish_ba(ba_result(prob, self._ba[1].result()))
 
     def _finish_ba(self, res):
-        prob, _, kf_id = self._ba
+        prob, _, kf_id, _, epoch = self._ba
         self._ba = None
         mp = self.map
+        if res is not None and epoch != self.n_corrections:
+            # a loop correction landed while it was solved: its poses and points are in the
+            # frame before the correction, and writing them back would undo it there
+            res = None
+            self.n_ba_dropped += 1
         if res is not None:
             self.n_ba_held += prob.held
             last_kf = mp.keyframes[-1]
@@ -608,6 +626,9 @@ class Tracker:
         """Wait for background mapping and loop correction and apply them (call once after
         the last frame); after a run that closed loops, a global bundle adjustment."""
         self._poll_mapping(wait=True)
+        if self._solver is not None:
+            self._solver.close()
+            self._solver = None
         if self.loop is not None:
             self.loop.finish()
             if self.loop.loops and self.p.global_ba_iterations > 0:

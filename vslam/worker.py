@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-TASKS = {"pose_graph": ("vslam.loop", "solve_pose_graph")}
+TASKS = {"pose_graph": ("vslam.loop", "solve_pose_graph"),
+         "bundle_adjustment": ("vslam.optimize", "solve_ba_arrays")}
 
 
 def task_function(name: str):
