@@ -79,10 +79,11 @@ class TrackerParams:
     min_inliers: int = 20
     local_keyframes: int = 12  # keyframes whose points form the local map
     ba_window: int = 7  # keyframes optimised in local BA (their other observers are held fixed)
-    ba_lambda_min: float = 0.1  # the smallest damping local BA's LM may use (0 = GTSAM's
-    # 1e-5 floor: steps that far mono points of little parallax turn into rejected tries).
-    # Lap 1 without loops, 0 / 0.1: corridor ATE 0.309 / 0.191 m, 418 / 350 ms a frame;
-    # living room 0.0625 / 0.0616 m; KITTI seq1_51 0.0685 / 0.0736 m, 474 / 431 ms
+    ba_lambda_min: float = 0.0  # the smallest damping local BA's LM may use (0 = GTSAM's
+    # 1e-5 floor). 0.1 cuts the rejected tries far mono points of little parallax cause: lap 1
+    # without loops, 0 / 0.1: corridor ATE 0.309 / 0.191 m and 418 / 350 ms a frame, living
+    # room 0.0625 / 0.0616 m, KITTI seq1_51 0.0685 / 0.0736 m and 474 / 431 ms; but with loops
+    # on the living room it let in a loop 5.8 deg off (bench_loops, 3 laps): off
     ba_relative_tol: float = 1e-3  # local BA stops when an LM iteration gains less than this
     # fraction of the error (GTSAM's default 1e-5 ran all 8 iterations for the last 0.1 %):
     # KITTI seq1_51 6.3 -> 3.8 iterations, 223 -> 164 ms/frame, ATE 0.0855 -> 0.085 m;
