@@ -258,14 +258,15 @@ def test_loop_verified_on_a_copy_and_taken_at_a_fixed_frame():
 
 def test_pose_graph_solved_in_a_helper_process_as_here():
     """GTSAM holds the GIL while it solves, so a loop's pose graph goes to a helper process:
-    the main thread runs on meanwhile, and the answer is the one solved here."""
+    the main thread runs on meanwhile (its longest gap well under the solve's time), and the
+    answer is the one solved here."""
     import time
 
     from vslam.geometry import make_pose
     from vslam.loop import solve_pose_graph
     from vslam.worker import SolverProcess
     rng = np.random.default_rng(0)
-    n = 1500  # a drifted circle of keyframes, closed by one loop edge
+    n = 5000  # a drifted circle of keyframes, closed by one loop edge
     th = np.linspace(0, 2 * np.pi, n, endpoint=False)
     from scipy.spatial.transform import Rotation
     poses = np.stack([make_pose(Rotation.from_euler("zx", [a, 0.0004 * k]).as_matrix(),
@@ -292,7 +293,8 @@ def test_pose_graph_solved_in_a_helper_process_as_here():
         assert proc.fallbacks == 0
     finally:
         proc.close()
-    print(here["seconds"], max(gaps))
-    assert max(gaps) < 0.1 < float(here["seconds"])  # (a solve long enough to tell)
+    # in a thread, the main thread's longest gap would be the whole solve
+    assert float(there["seconds"]) > 0.15  # (a solve long enough to tell)
+    assert max(gaps) < 0.5 * float(there["seconds"])
     assert np.array_equal(here["poses"], there["poses"])
     assert np.linalg.norm(there["poses"][-1][:3, 3] - poses[-1][:3, 3]) > 1.0  # it moved
