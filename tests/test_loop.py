@@ -98,7 +98,7 @@ def test_loop_candidate_is_refitted_to_its_own_points():
 
     from vslam.camera import StereoCamera
     from vslam.geometry import make_pose
-    from vslam.loop import LoopCloser
+    from vslam.loop import LoopCloser, _refit
     from vslam.map import KeyFrame, Map
     from vslam.tracking import Tracker, TrackerParams
     rng = np.random.default_rng(4)
@@ -119,7 +119,7 @@ def test_loop_candidate_is_refitted_to_its_own_points():
                       np.zeros(300, np.int32), np.zeros((300, 32), np.uint8),
                       (ur + noise[:, 2]).astype(np.float32), (cam.bf / Pc[:, 2]).astype(np.float32),
                       ids.copy())
-        T_c = lc._refit(kf)
+        T_c = _refit(lc.t, lc.p, kf)
         E = inv_pose(T_true) @ T_c
         assert np.linalg.norm(E[:3, 3]) < 0.02 and np.degrees(rotation_angle(E[:3, :3])) < 0.2
         assert lc._agrees(kf.T_wc, T_c, lc.p.self_m, lc.p.self_deg) == usable

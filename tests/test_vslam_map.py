@@ -432,7 +432,7 @@ def test_helper_ba_lands_at_its_frame_and_never_across_a_loop_correction():
         prob = ba_problem(kfs, {0}, mp)
         fut = Future()
         fut.set_result(solve_ba_arrays(ba_task(prob, cam, t.inv_sigma2, 10)))
-        t._ba = [prob, fut, 1, 2, t.n_corrections]
+        t._ba = dict(prob=prob, future=fut, kf_id=1, frames=2, epoch=t.n_corrections)
         t._poll_mapping()
         assert t._ba is not None and np.array_equal(kfs[1].T_wc, guess)  # not yet
         if correct:

@@ -7,9 +7,9 @@ Tracking is held only for the bookkeeping: the tracking thread picks a new keyfr
 candidates and copies what verifying them will read (:class:`_MapView`); verification runs in
 a background thread and its outcome is taken a fixed number of frames later
 (``LoopParams.verify_after_frames``); an accepted loop's pose graph is solved in a helper
-process (:mod:`vslam.worker`: GTSAM holds the GIL, so in a thread it would stop tracking for the
-whole solve) and applied a fixed number of frames after that (``apply_after_frames``). Fixed frames, not "when
-the thread is done", so that runs repeat exactly.
+process (:mod:`vslam.worker`: GTSAM holds the GIL, so in a thread it would stop tracking for
+the whole solve) and applied a fixed number of frames after that (``apply_after_frames``).
+Fixed frames, not "when the thread is done", so that runs repeat exactly.
 
 Verification of a candidate keyframe C for the new keyframe Q: Q's features are matched by
 descriptor (ratio test) to the map points of C and its covisible keyframes, PnP-RANSAC gives Q's
@@ -277,9 +277,6 @@ class LoopCloser:
             if len(out) >= self.p.n_candidates:
                 break
         return out
-
-    def _refit(self, kf):
-        return _refit(self.t, self.p, kf)
 
     # ------------------------------------------------------------------------------------
     def _close(self, kf, cand, T_mq, assoc, n_inl, cm, cdeg):

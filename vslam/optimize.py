@@ -343,8 +343,8 @@ def ba_task(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray, iterations: int
     return dict(pose_ids=np.array(ids, np.int64), pose_T=np.stack([prob.poses[k] for k in ids]),
                 fixed=np.array(sorted(prob.fixed), np.int64), points=prob.points, xyz=prob.xyz,
                 kf=prob.kf, pid=prob.pid, u=prob.u, v=prob.v, ur=prob.ur, level=prob.level,
-                cam=np.array([cam.fx, cam.fy, cam.cx, cam.cy, cam.baseline or 0.0,
-                              cam.bf or 0.0]),
+                cam=np.array([cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height,
+                              np.nan if cam.baseline is None else cam.baseline]),
                 inv_sigma2=np.asarray(inv_sigma2_levels, np.float64),
                 iterations=np.array(iterations), relative_tol=np.array(relative_tol),
                 lambda_min=np.array(lambda_min),
@@ -354,9 +354,10 @@ def ba_task(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray, iterations: int
 def solve_ba_arrays(a: dict) -> dict:
     """:func:`solve_ba` on :func:`ba_task`'s arrays; the result as arrays (read back with
     :func:`ba_result`)."""
-    from types import SimpleNamespace
-    fx, fy, cx, cy, baseline, bf = (float(x) for x in a["cam"])
-    cam = SimpleNamespace(fx=fx, fy=fy, cx=cx, cy=cy, baseline=baseline, bf=bf or None)
+    from .camera import StereoCamera
+    fx, fy, cx, cy, w, h, baseline = a["cam"].tolist()
+    cam = StereoCamera(fx, fy, cx, cy, int(w), int(h),
+                       None if np.isnan(baseline) else baseline)
     n = len(a["kf"])
     prob = BAProblem(poses={int(k): T for k, T in zip(a["pose_ids"], a["pose_T"])},
                      fixed=set(a["fixed"].tolist()), points=a["points"], xyz=a["xyz"],

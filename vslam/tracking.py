@@ -139,7 +139,8 @@ class Tracker:
         if self.p.mapping_after_frames > 0:
             from .worker import SolverProcess
             self._solver = SolverProcess()
-        self._ba = None  # [problem, future, keyframe id, frames left] of the BA in flight
+        self._ba = None  # the BA in flight: problem, future (None: solved here), keyframe
+        # id, frames left before it is applied, loop corrections applied when it started
         self._ba_pending = None
         self.n_corrections = 0  # loop corrections applied to the map (see _finish_ba)
         self.n_ba_dropped = 0  # BAs solved across a loop correction, not applied
@@ -494,11 +495,12 @@ class Tracker:
                 if self.p.ba_pose_prior_deg > 0 else None, self.p.ba_relative_tol,
                 self.p.ba_lambda_min)
         if self._solver is None:
-            self._ba = [prob, None, kf.id, 0, self.n_corrections]
+            self._ba = dict(prob=prob, future=None, kf_id=kf.id, frames=0,
+                            epoch=self.n_corrections)
             self._finish_ba(solve_ba(*args))
             return
-        self._ba = [prob, self._solver.submit("bundle_adjustment", ba_task(*args)), kf.id,
-                    self.p.mapping_after_frames, self.n_corrections]
+        self._ba = dict(prob=prob, future=self._solver.submit("bundle_adjustment", ba_task(*args)),
+                        kf_id=kf.id, frames=self.p.mapping_after_frames, epoch=self.n_corrections)
 
     def _min_stereo_disparity(self) -> float:
         """Disparity (pixels) under which a BA observation is a monocular factor."""
@@ -597,16 +599,15 @@ class Tracker:
         frame has come (and starts the pending one); ``wait``: all of them now."""
         if self._ba is None:
             return
-        self._ba[3] -= 1
-        while self._ba is not None and (wait or self._ba[3] <= 0):
-            prob = self._ba[0]
-            self._finish_ba(ba_result(prob, self._ba[1].result()))
+        self._ba["frames"] -= 1
+        while self._ba is not None and (wait or self._ba["frames"] <= 0):
+            self._finish_ba(ba_result(self._ba["prob"], self._ba["future"].result()))
 
     def _finish_ba(self, res):
-        prob, _, kf_id, _, epoch = self._ba
-        self._ba = None
+        ba, self._ba = self._ba, None
+        prob, kf_id = ba["prob"], ba["kf_id"]
         mp = self.map
-        if res is not None and epoch != self.n_corrections:
+        if res is not None and ba["epoch"] != self.n_corrections:
             # a loop correction landed while it was solved: its poses and points are in the
             # frame before the correction, and writing them back would undo it there
             res = None
