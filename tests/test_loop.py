@@ -76,13 +76,16 @@ def test_no_loop_in_a_hall_of_identical_bays(tmp_path):
     assert s["loops"] == 0
     # the control pair: one map-building recipe that lets the false loop through to
     # verification (no low-threshold pass for bare frames, no two-view points, the loose
-    # stereo ratio of earlier versions, and looser geometric checks), guarded then unguarded
-    pinned = dict(fast_threshold_min=0, triangulate=False, stereo_ratio=1.0)
+    # stereo ratio of earlier versions, every point in local BA, and looser geometric
+    # checks), guarded then unguarded
+    pinned = dict(fast_threshold_min=0, triangulate=False, stereo_ratio=1.0,
+                  ba_min_parallax_deg=0.0)
     loose = dict(eager, min_matches=20, min_inliers=30, min_cells=4)
     s = run_map(seq, tmp_path / "b", TrackerParams(**pinned, loop=LoopParams(**loose)),
                 progress=False)
     assert s["loops"] == 0
-    unguarded = LoopParams(**loose, consistency=1, drift_m=100.0, drift_per_m=1.0)
+    unguarded = LoopParams(**loose, consistency=1, drift_m=100.0, drift_per_m=1.0,
+                           drift_deg=180.0)
     s = run_map(seq, tmp_path / "c", TrackerParams(**pinned, loop=unguarded), progress=False)
     loops = json.loads((tmp_path / "c" / "stats.json").read_text())["loops"]
     assert len(loops) >= 1 and max(_gt_error(seq, lp)[0] for lp in loops) > 1.0

@@ -205,6 +205,29 @@ def test_local_bundle_adjustment_converges_to_truth():
     assert pts_after < 0.5 * pts_before
 
 
+def test_bundle_adjustment_orderings_reach_the_same_optimum():
+    """Points eliminated first (the Schur complement, local BA's default) and GTSAM's METIS
+    ordering solve the same problem: the same poses and points, at the truth."""
+    from vslam.map import Map
+    from vslam.optimize import ba_problem, solve_ba
+    rng = np.random.default_rng(2)
+    cam, Pw = _scene(rng, 200)
+    mp = Map()
+    truth = [make_pose(Rotation.from_rotvec([0, 0.02 * k, 0]).as_matrix(), [0.25 * k, 0, 0.1 * k])
+             for k in range(5)]
+    ids, kfs = _drifted_keyframes(mp, cam, Pw, truth, rng)
+    out = {}
+    for order in ("points_first", "METIS", "COLAMD"):
+        res = solve_ba(ba_problem(kfs, {0}, mp), cam, np.ones(8), iterations=20, ordering=order)
+        out[order] = res
+        err = max(np.linalg.norm(T[:3, 3] - truth[k][:3, 3]) for k, (_, T) in res.poses.items())
+        assert err < 0.01, (order, err)
+    for order in ("METIS", "COLAMD"):
+        for k, (_, T) in out[order].poses.items():
+            assert np.abs(T - out["points_first"].poses[k][1]).max() < 1e-6
+        assert np.abs(out[order].xyz - out["points_first"].xyz).max() < 1e-5
+
+
 def test_global_bundle_adjustment_after_loops():
     """After a run that closed loops, ``Tracker.finish`` adjusts every keyframe and point
     together (keyframe 0 fixed): keyframes a pose graph left 5 cm off and points moved with

@@ -257,13 +257,16 @@ def drop_gross_outliers(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
 
 def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
              iterations: int = 8, pose_prior: tuple | None = None,
-             relative_tol: float = 1e-5, lambda_min: float = 0.0) -> BAResult | None:
+             relative_tol: float = 1e-5, lambda_min: float = 0.0,
+             ordering: str = "points_first") -> BAResult | None:
     """GTSAM Levenberg–Marquardt on stereo (and mono) reprojection factors under a Huber kernel;
     afterwards observations with chi² over the 95 % threshold are reported as outliers.
     ``pose_prior`` (degrees, metres, max turn degrees): a solve that turns a free keyframe by
     more than max turn is done again with a weak prior of those sigmas on the free poses.
     ``relative_tol``: LM stops when an iteration lowers the error by less than this fraction.
     ``lambda_min``: the smallest damping LM may use (0 = GTSAM's default).
+    ``ordering``: "points_first" (points eliminated first, then poses: the Schur complement)
+    or a GTSAM ordering type ("METIS", "COLAMD").
     Touches nothing but ``prob`` (GTSAM holds the GIL while it optimises: in a thread it
     runs no faster, see :mod:`vslam.worker`)."""
     import gtsam
@@ -299,7 +302,15 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
     params.setRelativeErrorTol(relative_tol)
     if lambda_min > 0:
         params.setlambdaLowerBound(lambda_min)
-    params.setOrderingType("METIS")  # measured: 30 % faster than COLAMD on far-point-rich windows
+    if ordering == "points_first":  # the Schur complement: points, then poses
+        order = gtsam.Ordering()
+        for p in prob.points.tolist():
+            order.push_back(L(p))
+        for k in sorted(prob.poses):
+            order.push_back(X(k))
+        params.setOrdering(order)
+    else:
+        params.setOrderingType(ordering)
     try:
         optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
         result = optimizer.optimize()
@@ -337,7 +348,7 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
 
 def ba_task(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray, iterations: int = 8,
             pose_prior: tuple | None = None, relative_tol: float = 1e-5,
-            lambda_min: float = 0.0) -> dict:
+            lambda_min: float = 0.0, ordering: str = "points_first") -> dict:
     """:func:`solve_ba`'s arguments as arrays, for the helper process (:mod:`vslam.worker`)."""
     ids = sorted(prob.poses)
     return dict(pose_ids=np.array(ids, np.int64), pose_T=np.stack([prob.poses[k] for k in ids]),
@@ -347,7 +358,7 @@ def ba_task(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray, iterations: int
                               np.nan if cam.baseline is None else cam.baseline]),
                 inv_sigma2=np.asarray(inv_sigma2_levels, np.float64),
                 iterations=np.array(iterations), relative_tol=np.array(relative_tol),
-                lambda_min=np.array(lambda_min),
+                lambda_min=np.array(lambda_min), ordering=np.array(ordering),
                 pose_prior=np.array(pose_prior if pose_prior is not None else [], np.float64))
 
 
@@ -366,7 +377,7 @@ def solve_ba_arrays(a: dict) -> dict:
     pp = a["pose_prior"]
     res = solve_ba(prob, cam, a["inv_sigma2"], int(a["iterations"]),
                    tuple(pp.tolist()) if len(pp) else None, float(a["relative_tol"]),
-                   float(a["lambda_min"]))
+                   float(a["lambda_min"]), str(a["ordering"]))
     if res is None:
         return dict(ok=np.array(False))
     ids = sorted(res.poses)

@@ -89,6 +89,15 @@ class TrackerParams:
     # KITTI seq1_51 6.3 -> 3.8 iterations, 223 -> 164 ms/frame, ATE 0.0855 -> 0.085 m;
     # living room lap-1 ATE 0.047 -> 0.041 m
     ba_fixed: int = 10  # at most this many fixed observer keyframes
+    ba_min_parallax_deg: float = 1.0  # local BA leaves out points seen only monocularly
+    # whose rays are under this many degrees apart (0 = keep all): their depth is all but
+    # free, LM rejects try after try on them, and they tell the poses little. Lap 1 without
+    # loops, 0 / 1: corridor ATE 0.309 / 0.040 m and 245 / 124 ms a frame, living room
+    # 0.043 / 0.032 m, office 0.098 / 0.112 m, KITTI seq1_51 0.0685 / 0.0744 m and
+    # 347 / 262 ms; 20-30 % of a local BA's points are such
+    ba_ordering: str = "points_first"  # GTSAM elimination ordering: points, then poses
+    # (the Schur complement), or one of GTSAM's ("METIS", "COLAMD"). Measured on KITTI
+    # seq1_51: 262 -> 228 ms a frame against METIS, same poses; corridor: the same time
     max_new_points: int = 800
     min_new_points: int = 100  # fewer close ones: the nearest far ones make up this many ...
     min_kf_points: int = 0  # > 0: a keyframe tracking under a third of this many
@@ -490,10 +499,13 @@ class Tracker:
                           min_disparity=self._min_stereo_disparity())
         if prob is None:
             return
+        if self.p.ba_min_parallax_deg > 0:
+            prob = drop_gross_outliers(prob, self.cam, self.inv_sigma2, factor=np.inf,
+                                       min_parallax_deg=self.p.ba_min_parallax_deg)
         args = (prob, self.cam, self.inv_sigma2, 8,
                 (self.p.ba_pose_prior_deg, self.p.ba_pose_prior_m, self.p.ba_max_turn_deg)
                 if self.p.ba_pose_prior_deg > 0 else None, self.p.ba_relative_tol,
-                self.p.ba_lambda_min)
+                self.p.ba_lambda_min, self.p.ba_ordering)
         if self._solver is None:
             self._ba = dict(prob=prob, future=None, kf_id=kf.id, frames=0,
                             epoch=self.n_corrections)
@@ -681,7 +693,8 @@ class Tracker:
         n_obs = int(prob.kf.size)
         max_depth = self.p.global_ba_max_depth_baselines * self.cam.baseline
         prob = drop_gross_outliers(prob, self.cam, self.inv_sigma2, max_depth=max_depth)
-        res = solve_ba(prob, self.cam, self.inv_sigma2, self.p.global_ba_iterations)
+        res = solve_ba(prob, self.cam, self.inv_sigma2, self.p.global_ba_iterations,
+                       ordering="METIS")  # a long chain of poses: sparse, unlike a window
         if res is None or prob.iterations == 0:  # no step taken: leave the map as it is
             return dict(done=False, reason="no Levenberg-Marquardt step",
                         seconds=time.perf_counter() - t0)
