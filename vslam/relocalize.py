@@ -62,7 +62,8 @@ class Localizer:
         self.cam = camera
         # the tracker's matching machinery, pointed at the loaded map (never at a file)
         self.t = Tracker(camera, TrackerParams(n_features=self.p.n_features, loop_closing=False,
-                                               local_radius=self.p.local_radius))
+                                               local_radius=self.p.local_radius,
+                                               mapping_after_frames=0))  # (no helper: no BA)
         self.t.map = mp
         self.mp, self.place = mp, place
         self.T_last = None

@@ -126,10 +126,14 @@ class TrackerParams:
     # keyframe ATE after round 1 / 2 / 3: 0.0254 / 0.0208 / 0.0194 m (10, 8, 5 iterations)
     global_ba_max_depth_baselines: float = 1000.0  # points further away are left out of it
     loop: object = None  # LoopParams (None = defaults)
-    mapping_after_frames: int = 0  # local BA solved in the helper process (vslam.worker),
-    # beside tracking, and applied just before this many more frames are tracked, waiting if
-    # it is not done (the same frame in every run); a keyframe made meanwhile gets the next
-    # BA. 0 = solved here and now (tracking waits). Not a thread: GTSAM holds the GIL
+    mapping_after_frames: int = 1  # local BA solved in the helper process (vslam.worker),
+    # beside tracking, and applied just before this many more frames are tracked (once
+    # their features are extracted), waiting if it is not done (the same frame in every
+    # run); a keyframe made meanwhile gets the next BA. 0 = solved here and now (tracking
+    # waits). Not a thread: GTSAM holds the GIL. KITTI seq1_51, 0 / 1 / 2: ATE 0.0744 /
+    # 0.0744 / 0.0904 m, median frame 149 / 118 / 124 ms (1 lands before the next frame is
+    # tracked, so tracking sees what 0 gives it; the BA solves while the next frame's
+    # features are extracted)
 
 
 class Tracker:
@@ -339,11 +343,13 @@ class Tracker:
     def track(self, frame_idx: int, ts: float, left: np.ndarray, right: np.ndarray) -> dict:
         t0 = time.perf_counter()
         job = self._pool.submit(self._extract_right, right)
+        # the features first: a BA or a pose graph solving in the helper process meanwhile
+        # has that much longer before it is due (they never read the map)
+        fl, ur, depth = self._frame_features(left, right, job)
         self._poll_mapping()
         n_loops = len(self.loop.loops) if self.loop is not None else 0
         if self.loop is not None:
             self.loop.poll()  # loops verified, and corrections solved, in the background land here
-        fl, ur, depth = self._frame_features(left, right, job)
         self._tree = None
         info = dict(frame=frame_idx, timestamp=ts, features=len(fl),
                     stereo=int((depth > 0).sum()), keyframe=False)
