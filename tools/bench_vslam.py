@@ -76,6 +76,7 @@ def run_ours(seq_dir: Path, lengths, loops: bool, max_frames=None):
         res["lap1"] = score(est, gt, lengths, n1)
     res.update(ms_per_frame=s["ms_per_frame"], lost=s["lost_frames"], keyframes=s["keyframes"],
                frames=s["frames"], peak_rss_mb=s["peak_rss_mb"],
+               helper_peak_rss_mb=s.get("helper_peak_rss_mb"),
                rss_growth_mb_per_1000_frames=max(s["peak_rss_mb"] - rss_before, 0.0) * 1000
                / max(s["frames"], 1))
     return res
@@ -153,6 +154,13 @@ def main(argv=None) -> int:
                 x = m["lap1"]
                 print(f"{'  lap 1':<32} {name:<13} {x['ate_m']:>7.3f} {x['t_err_percent']:>8.3f} "
                       f"{x['r_err_deg_per_m']:>10.4f}")
+        for name in SYSTEMS:
+            m = r.get(name) or {}
+            if "peak_rss_mb" in m:
+                helper = m.get("helper_peak_rss_mb")
+                print(f"{'':<32} memory {name}: peak RSS {m['peak_rss_mb']:.0f} MB"
+                      + (f" (+ helper process {helper:.0f} MB)" if helper else "")
+                      + f", growth {m['rss_growth_mb_per_1000_frames']:.0f} MB per 1000 frames")
         for name in SYSTEMS:
             if f"speed_ratio_{name}_over_orb3" in r:
                 print(f"{'':<32} ratio {name}/ORB-SLAM3 per frame: "

@@ -101,7 +101,10 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
                    loop_max_correct_s=tracker.loop.max_correct_s if tracker.loop else None,
                    lost_frames=int(lost.sum()), resets=tracker.resets, wall_s=wall,
                    ms_per_frame=1000 * wall / max(n, 1),
-                   peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+                   peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                   # the helper processes' (GTSAM solves), once they have exited: the largest
+                   helper_peak_rss_mb=resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+                   / 1024)
     with atomic_dir(out, force) as tmp:
         write_text(tmp / "trajectory.tum", format_tum(tracked))
         write_text(tmp / "trajectory.kitti", format_kitti(Trajectory(stamps, poses)))
