@@ -191,6 +191,34 @@ def test_vocabulary_trained_in_the_background_is_adopted_at_a_fixed_keyframe():
         assert idx.voc is not None and len(idx.score_all(idx.kf_desc[3])) > 0
 
 
+def test_background_training_indexes_the_keyframes_that_came_meanwhile():
+    """The keyframes added while the vocabulary trains are indexed by the training thread too
+    (those that have come when it is done), not all at once by the tracking thread when it is
+    adopted; every keyframe's vector is the one the adopted vocabulary gives it."""
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    from vslam.place import PlaceIndex
+    rng = np.random.default_rng(2)
+    descs = [rng.integers(0, 256, (300, 32), dtype=np.uint8) for _ in range(20)]
+    with ThreadPoolExecutor(1) as pool:
+        idx = PlaceIndex(min_train=8, pool=pool)
+        for i, d in enumerate(descs[:16]):
+            idx.add(i, d)
+        time.sleep(0.5)  # training is done, with keyframes 8-15 come meanwhile
+        calls = []
+        vector = idx.vector
+        idx.vector = lambda d: calls.append(1) or vector(d)
+        for i, d in enumerate(descs[16:], 16):
+            idx.add(i, d)
+        assert idx.voc is not None
+        assert len(calls) == 4  # the four keyframes added after adoption, nothing more
+        for (w, v), d in zip(idx._vec, descs):
+            w2, v2 = vector(d)
+            assert np.array_equal(w, w2) and np.allclose(v, v2, rtol=0, atol=1e-15)
+        assert len(idx.score_all(descs[12])) > 0
+
+
 def _revisit_scene():
     """A map of 300 points seen by keyframe 0 (the old place) and a later keyframe 1 that sees
     them again from 0.4 m and 6° away, its stored pose 0.1 m off (drift); each point's

@@ -114,6 +114,7 @@ class PlaceIndex:
         self.pool = pool  # an executor: (re)training runs there, adopted when done
         self._job = None
         self._job_due = 0  # keyframe count at which the running training is adopted
+        self._ready = None  # its result once done, indexing the keyframes come since
 
     def __len__(self) -> int:
         return len(self.kf_ids)
@@ -132,37 +133,43 @@ class PlaceIndex:
         if self.voc is not None:
             self._vec.append(self.vector(desc))
             self._matrix = None
+        if self._job is not None and self._job.done():
+            # the next vocabulary is ready, adopted only at its keyframe: the keyframes come
+            # since it was trained are indexed with it now, as they come, not all at adoption
+            self._ready = self._ready or self._job.result()
+            voc, idf, vecs, _ = self._ready
+            vecs.extend(_vector(voc, idf, d) for d in self.kf_desc[len(vecs):])
         if due and self._job is None:
             if self.pool is None:
                 self._adopt(*_train(list(self.kf_desc), self.max_train_desc, self.k,
                                     self.levels))
             else:
+                # (the keyframes added while it trains are indexed there too, as many as
+                # have come when it is done)
                 self._job = self.pool.submit(_train, list(self.kf_desc), self.max_train_desc,
-                                             self.k, self.levels)
+                                             self.k, self.levels, later=self.kf_desc)
                 self._job_due = len(self.kf_ids) + max(8, len(self.kf_ids) // 4)
 
     def poll(self, wait: bool = False) -> None:
         """Adopt a vocabulary trained in the background, when it is ready."""
         if self._job is not None and (wait or self._job.done()):
             job, self._job = self._job, None
-            self._adopt(*job.result())
+            ready, self._ready = self._ready, None
+            self._adopt(*(ready or job.result()))
 
-    def _adopt(self, voc, idf, vecs):
-        """Switch to a new vocabulary: its IDF and the vectors of the keyframes it was trained
-        on; keyframes added since are indexed with it here."""
-        n = len(vecs)
+    def _adopt(self, voc, idf, vecs, n_trained):
+        """Switch to a new vocabulary: its IDF and the vectors of the first keyframes (those
+        it was trained on, and those training indexed after); the rest are indexed here."""
         self.voc, self.idf = voc, idf
-        self._trained_on = n
-        self._vec = list(vecs) + [self.vector(d) for d in self.kf_desc[n:]]
+        self._trained_on = n_trained
+        self._vec = list(vecs) + [self.vector(d) for d in self.kf_desc[len(vecs):]]
         self._matrix = None
 
     def vector(self, desc: np.ndarray):
         """(word ids, weights) of a descriptor set: L1-normalised TF-IDF."""
-        if self.voc is None or len(desc) == 0:
+        if self.voc is None:
             return np.zeros(0, np.int64), np.zeros(0)
-        w, c = np.unique(self.voc.words(desc), return_counts=True)
-        v = c * self.idf[w]
-        return w, v / max(v.sum(), 1e-12)
+        return _vector(self.voc, self.idf, desc)
 
     def _csc(self):
         if self._matrix is None:
@@ -184,9 +191,21 @@ class PlaceIndex:
         return {self.kf_ids[r]: float(s[r]) for r in np.flatnonzero(s > 0)}
 
 
-def _train(kf_desc: list, max_desc: int, k: int, levels: int, voc: Vocabulary | None = None):
-    """(vocabulary, IDF, per-keyframe vectors) from keyframe descriptors; touches nothing else,
-    so it can run in another thread."""
+def _vector(voc: Vocabulary, idf: np.ndarray, desc: np.ndarray):
+    """(word ids, weights): L1-normalised TF-IDF."""
+    if len(desc) == 0:
+        return np.zeros(0, np.int64), np.zeros(0)
+    w, c = np.unique(voc.words(desc), return_counts=True)
+    v = c * idf[w]
+    return w, v / max(v.sum(), 1e-12)
+
+
+def _train(kf_desc: list, max_desc: int, k: int, levels: int, voc: Vocabulary | None = None,
+           later: list | None = None):
+    """(vocabulary, IDF, per-keyframe vectors, keyframes trained on) from keyframe
+    descriptors; reads nothing else, so it can run in another thread. ``later``: a list that
+    starts with ``kf_desc`` and grows meanwhile (appends only): the keyframes it holds past
+    them when training is done get vectors too (with the same IDF)."""
     if voc is None:
         rng = np.random.default_rng(len(kf_desc))
         alld = np.concatenate(kf_desc)
@@ -203,4 +222,6 @@ def _train(kf_desc: list, max_desc: int, k: int, levels: int, voc: Vocabulary | 
         u, c = np.unique(w, return_counts=True)
         v = c * idf[u]
         vecs.append((u, v / max(v.sum(), 1e-12)))
-    return voc, idf, vecs
+    if later is not None:
+        vecs += [_vector(voc, idf, d) for d in later[len(kf_desc):]]  # (those come so far)
+    return voc, idf, vecs, len(kf_desc)
