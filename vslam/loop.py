@@ -58,10 +58,11 @@ class LoopParams:
     # last loop closed, whichever is shorter (the correction put that query where its
     # old place is; living room, 3 laps: a loop 12° off, 13 keyframes after one was closed)
     drift_per_m: float = 0.05
-    drift_deg: float = 2.0  # (5.0 let in a loop 5.7 deg off, 1.9 m after the last tie, on
-    drift_deg_per_m: float = 0.5  # the living room, 3 laps: a bookshelf wall at one depth,
-    # seen without stereo, held the turn and a sideways shift barely apart; the true
-    # corrections there were all under 2 deg, the first, after 13 m, 0.7 deg)
+    drift_deg: float = 5.0  # (2.0 stopped a loop 5.7 deg off the truth, 1.9 m after the
+    drift_deg_per_m: float = 0.5  # last tie, on the living room's 3 laps (a bookshelf wall
+    # at one depth seen without stereo: a turn and a sideways shift barely apart), but on the
+    # demo's 2 laps it refused 16 true loops, one correcting 4.1 deg 0.9 m after a tie:
+    # ATE 0.011 -> 0.024 m. No threshold on the turn parts true from false there)
     odom_sigma_m: float = 0.02
     odom_sigma_deg: float = 0.5
     self_m: float = 0.15  # C's pose refitted to its own observations of the map points must
