@@ -162,6 +162,12 @@ def _keyframe(mp, k, T_guess, uv, ur, point_ids):
     return kf
 
 
+def _arc(n, turn, dx, dz):
+    """``n`` poses, each turned ``turn`` radians further about y and moved (dx, 0, dz)."""
+    return [make_pose(Rotation.from_rotvec([0, turn * k, 0]).as_matrix(), [dx * k, 0, dz * k])
+            for k in range(n)]
+
+
 def _drifted_keyframes(mp, cam, Pw, truth, rng):
     """``Pw`` added to ``mp`` about 5 cm off, and a keyframe per pose of ``truth`` observing all
     of them (0.3 px noise), every pose but the first guessed about 5 cm off: (point ids, kfs)."""
@@ -193,8 +199,7 @@ def test_local_bundle_adjustment_converges_to_truth():
     rng = np.random.default_rng(1)
     cam, Pw = _scene(rng, 300)
     mp = Map()
-    truth = [make_pose(Rotation.from_rotvec([0, 0.03 * k, 0]).as_matrix(), [0.3 * k, 0, 0.2 * k])
-             for k in range(4)]
+    truth = _arc(4, 0.03, 0.3, 0.2)
     ids, kfs = _drifted_keyframes(mp, cam, Pw, truth, rng)
     err_before = np.mean([np.linalg.norm(k.T_wc[:3, 3] - t[:3, 3]) for k, t in zip(kfs, truth)])
     pts_before = np.linalg.norm(mp.xyz[ids] - Pw, axis=1).mean()
@@ -213,8 +218,7 @@ def test_bundle_adjustment_orderings_reach_the_same_optimum():
     rng = np.random.default_rng(2)
     cam, Pw = _scene(rng, 200)
     mp = Map()
-    truth = [make_pose(Rotation.from_rotvec([0, 0.02 * k, 0]).as_matrix(), [0.25 * k, 0, 0.1 * k])
-             for k in range(5)]
+    truth = _arc(5, 0.02, 0.25, 0.1)
     ids, kfs = _drifted_keyframes(mp, cam, Pw, truth, rng)
     out = {}
     for order in ("points_first", "METIS", "COLAMD"):
@@ -236,8 +240,7 @@ def test_global_bundle_adjustment_after_loops():
     from vslam.tracking import Tracker, TrackerParams
     rng = np.random.default_rng(5)
     cam, Pw = _scene(rng, 300)
-    truth = [make_pose(Rotation.from_rotvec([0, 0.03 * k, 0]).as_matrix(), [0.3 * k, 0, 0.2 * k])
-             for k in range(5)]
+    truth = _arc(5, 0.03, 0.3, 0.2)
     for closed in (True, False):
         t = Tracker(cam, TrackerParams(stereo_factor_baselines=0))
         t.map = mp = Map()
@@ -283,9 +286,10 @@ def test_frames_are_refitted_to_the_final_map():
 def test_global_ba_leaves_out_what_would_make_it_indeterminate():
     """``drop_gross_outliers``: observations 20× over the outlier threshold, and monocular-only
     points whose rays barely diverge (a two-view point drifted out to 90 m), leave the problem;
-    well-observed points stay, and so do far points a stereo observation fixes."""
+    well-observed points stay, and so do far points a stereo observation fixes.
+    ``drop_weak_points`` (local BA's filter) leaves out the second kind only."""
     from vslam.map import Map
-    from vslam.optimize import ba_problem, drop_gross_outliers
+    from vslam.optimize import ba_problem, drop_gross_outliers, drop_weak_points
     rng = np.random.default_rng(6)
     cam, Pw = _scene(rng, 100)
     Pw = np.vstack([Pw, [[0.5, 0.2, 90.0], [-0.5, 0.1, 95.0]]])  # 100: mono-only, 101: stereo
@@ -307,6 +311,10 @@ def test_global_ba_leaves_out_what_would_make_it_indeterminate():
     assert {(k, ids[100]) for k in range(3)} <= gone
     assert ids[101] in out.points and len(gone) == 4
     assert np.allclose(out.xyz[np.searchsorted(out.points, ids[101])], Pw[101])
+    # local BA's filter: the weak point only (the gross outlier is BA's own to reject)
+    weak = drop_weak_points(prob)
+    assert set(prob.points.tolist()) - set(weak.points.tolist()) == {ids[100]}
+    assert len(weak.kf) == len(prob.kf) - 3
 
 
 def test_far_observations_become_monocular_factors():

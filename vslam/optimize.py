@@ -212,11 +212,9 @@ def drop_gross_outliers(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
                         min_parallax_deg: float = 1.0) -> BAProblem:
     """``prob`` without the observations whose reprojection error is over ``factor`` times the
     outlier threshold, whose point is behind the camera or further than ``max_depth``, and then
-    those of points left with one observation or fixed by monocular rays under
-    ``min_parallax_deg`` apart (two-view points of almost no parallax drift out to kilometres and
-    leave the system indeterminate). A large problem assembled from a whole map after pose-graph
-    corrections has some, and a few of them can stop Levenberg–Marquardt from taking any step.
-    Keyframes left without observations go too."""
+    those of the weak points left (see :func:`drop_weak_points`). A large problem assembled
+    from a whole map after pose-graph corrections has some, and a few of them can stop
+    Levenberg–Marquardt from taking any step. Keyframes left without observations go too."""
     keep = np.ones(len(prob.kf), bool)
     where = np.searchsorted(prob.points, prob.pid)
     for k, T in prob.poses.items():
@@ -226,9 +224,23 @@ def drop_gross_outliers(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
                                      inv_sigma2_levels[prob.level[o]], cam)
         keep[o] = ((chi2 <= factor * np.where(st, CHI2_STEREO, CHI2_MONO))
                    & (P @ Tcw[2, :3] + Tcw[2, 3] <= max_depth))
-    # points fixed by monocular rays alone need parallax between them (else their depth is
-    # free and the system indeterminate); one ray fixes nothing
+    return _keep_observations(prob, keep & _held_points(prob, keep, min_parallax_deg)[prob.pid])
+
+
+def drop_weak_points(prob: BAProblem, min_parallax_deg: float = 1.0) -> BAProblem:
+    """``prob`` without the points that one observation, or monocular rays under
+    ``min_parallax_deg`` apart, are all that fix (two-view points of almost no parallax drift
+    out to kilometres and leave the system indeterminate; LM rejects try after try on them).
+    Keyframes left without observations go too."""
+    keep = np.ones(len(prob.kf), bool)
+    return _keep_observations(prob, _held_points(prob, keep, min_parallax_deg)[prob.pid])
+
+
+def _held_points(prob: BAProblem, keep: np.ndarray, min_parallax_deg: float) -> np.ndarray:
+    """Per point id: whether the ``keep`` observations fix it (two or more, and a stereo one
+    or monocular rays at least ``min_parallax_deg`` apart)."""
     n = int(prob.pid.max()) + 1
+    where = np.searchsorted(prob.points, prob.pid)
     centres = np.stack([prob.poses[k][:3, 3] for k in prob.kf.tolist()])
     ray = prob.xyz[where] - centres
     ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-12)
@@ -241,8 +253,11 @@ def drop_gross_outliers(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
     stereo = np.zeros(n, bool)
     stereo[prob.pid[keep & (prob.ur >= 0)]] = True
     count = np.bincount(prob.pid[keep], minlength=n)
-    good = (count >= 2) & (stereo | (2 * spread >= np.radians(min_parallax_deg)))
-    keep &= good[prob.pid]
+    return (count >= 2) & (stereo | (2 * spread >= np.radians(min_parallax_deg)))
+
+
+def _keep_observations(prob: BAProblem, keep: np.ndarray) -> BAProblem:
+    """``prob`` with only the ``keep`` observations (itself when all are kept)."""
     if keep.all():
         return prob
     pts = np.unique(prob.pid[keep])

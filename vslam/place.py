@@ -192,10 +192,15 @@ class PlaceIndex:
 
 
 def _vector(voc: Vocabulary, idf: np.ndarray, desc: np.ndarray):
-    """(word ids, weights): L1-normalised TF-IDF."""
+    """(word ids, weights) of a descriptor set: L1-normalised TF-IDF."""
     if len(desc) == 0:
         return np.zeros(0, np.int64), np.zeros(0)
-    w, c = np.unique(voc.words(desc), return_counts=True)
+    return _weights(voc.words(desc), idf)
+
+
+def _weights(words: np.ndarray, idf: np.ndarray):
+    """(word ids, weights) of a keyframe's words: L1-normalised TF-IDF."""
+    w, c = np.unique(words, return_counts=True)
     v = c * idf[w]
     return w, v / max(v.sum(), 1e-12)
 
@@ -217,11 +222,7 @@ def _train(kf_desc: list, max_desc: int, k: int, levels: int, voc: Vocabulary | 
     df = np.bincount(np.concatenate(uniq), minlength=voc.n_words) if uniq else \
         np.zeros(voc.n_words)
     idf = np.log(max(len(words), 1) / np.maximum(df, 1)) + 1e-3
-    vecs = []
-    for w in words:
-        u, c = np.unique(w, return_counts=True)
-        v = c * idf[u]
-        vecs.append((u, v / max(v.sum(), 1e-12)))
+    vecs = [_weights(w, idf) for w in words]
     if later is not None:
         vecs += [_vector(voc, idf, d) for d in later[len(kf_desc):]]  # (those come so far)
     return voc, idf, vecs, len(kf_desc)

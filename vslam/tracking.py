@@ -16,7 +16,7 @@ from .features import Features, ORBExtractor, ORBParams, hamming, stereo_match
 from .geometry import inv_pose, rigid, rotation_angle
 from .map import KeyFrame, Map
 from .optimize import (apply_ba, ba_problem, ba_result, ba_task, drop_gross_outliers,
-                       optimize_pose, solve_ba)
+                       drop_weak_points, optimize_pose, solve_ba)
 from .triangulate import TriangulationParams, triangulate_pair
 
 OK, LOST, INIT = "tracking", "lost", "initialised"
@@ -506,8 +506,7 @@ class Tracker:
         if prob is None:
             return
         if self.p.ba_min_parallax_deg > 0:
-            prob = drop_gross_outliers(prob, self.cam, self.inv_sigma2, factor=np.inf,
-                                       min_parallax_deg=self.p.ba_min_parallax_deg)
+            prob = drop_weak_points(prob, self.p.ba_min_parallax_deg)
         args = (prob, self.cam, self.inv_sigma2, 8,
                 (self.p.ba_pose_prior_deg, self.p.ba_pose_prior_m, self.p.ba_max_turn_deg)
                 if self.p.ba_pose_prior_deg > 0 else None, self.p.ba_relative_tol,
