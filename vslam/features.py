@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 def hamming(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamming distances between descriptor arrays broadcast against each other (…×32 uint8)."""
@@ -159,19 +160,15 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
     patch -= patch[:, w:w + 1, w:w + 1]
     sx = np.arange(-w - L, w + L + 1)
     strip = Ri[yi[:, None, None] + dy[None, :, None], xr[:, None, None] + sx[None, None, :]]
-    # SAD of the centre-normalised windows (ORB-SLAM's illumination rule) at 2L+1 offsets
-    sad = np.empty((len(good), 2 * L + 1), np.int32)
-    halves = np.empty((4, len(good), 2 * L + 1), np.int32)  # left, right, top, bottom
-    for k in range(2 * L + 1):
-        win = strip[:, :, k:k + 2 * w + 1] - strip[:, w:w + 1, k + w:k + w + 1]
-        ad = np.abs(patch - win)
-        cs = ad.sum(axis=1, dtype=np.int32)  # per column
-        rs = ad.sum(axis=2, dtype=np.int32)  # per row
-        halves[0, :, k] = cs[:, :w + 1].sum(1)
-        halves[1, :, k] = cs[:, w:].sum(1)
-        halves[2, :, k] = rs[:, :w + 1].sum(1)
-        halves[3, :, k] = rs[:, w:].sum(1)
-        sad[:, k] = cs.sum(1)
+    # SAD of the centre-normalised windows (ORB-SLAM's illumination rule) at 2L+1 offsets,
+    # all at once: (feature, row, offset, column) absolute differences, at most 510 each
+    win = sliding_window_view(strip, 2 * w + 1, axis=2)
+    ad = np.abs(patch[:, :, None, :] - win + strip[:, w, w:w + 2 * L + 1][:, None, :, None])
+    cs = ad.sum(axis=1, dtype=np.int16).astype(np.int32)  # per column: at most 11 · 510
+    rs = ad.sum(axis=3, dtype=np.int16).astype(np.int32)  # per row
+    sad = cs.sum(2)
+    halves = np.stack([cs[:, :, :w + 1].sum(2), cs[:, :, w:].sum(2),  # left, right,
+                       rs[:, :w + 1].sum(1), rs[:, w:].sum(1)])  # top, bottom halves
     kbest = sad.argmin(1)
     interior = (kbest > 0) & (kbest < 2 * L)
     kb = np.clip(kbest, 1, 2 * L - 1)
