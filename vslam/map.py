@@ -103,10 +103,17 @@ class Map:
     def apply_merges(self) -> None:
         """Every keyframe's features refer to the kept point of a merge; a keyframe that then
         sees one point twice keeps its first feature for it."""
-        for k in self.keyframes:
+        if not self.keyframes:
+            return
+        ids = np.concatenate([k.point_ids for k in self.keyframes])
+        hit = np.flatnonzero(ids >= 0)
+        hit = hit[self.replaced[ids[hit]] >= 0]
+        if hit.size == 0:
+            return
+        ends = np.cumsum([len(k.point_ids) for k in self.keyframes])
+        for i in np.unique(np.searchsorted(ends, hit, side="right")).tolist():
+            k = self.keyframes[i]  # (the keyframes that see a merged point)
             m = np.flatnonzero(k.point_ids >= 0)
-            if not (self.replaced[k.point_ids[m]] >= 0).any():
-                continue
             k.point_ids[m] = ids = self.resolve(k.point_ids[m])
             _, first = np.unique(ids, return_index=True)
             dup = np.ones(m.size, bool)
@@ -124,12 +131,13 @@ class Map:
         self.alive[ids] = False
 
     def update_covisibility(self, kf: KeyFrame, candidates: list[KeyFrame]) -> None:
-        mine = np.unique(kf.point_ids[kf.point_ids >= 0])
+        mine = np.zeros(self.n_points, bool)
+        mine[kf.point_ids[kf.point_ids >= 0]] = True
         for other in candidates:
             if other.id == kf.id:
                 continue
             theirs = other.point_ids[other.point_ids >= 0]
-            n = int(np.isin(theirs, mine, assume_unique=False).sum())
+            n = int(mine[theirs].sum())
             if n > 0:
                 kf.covisible[other.id] = n
                 other.covisible[kf.id] = n
