@@ -168,6 +168,18 @@ def test_background_correction_lands_later_and_moves_newer_keyframes():
     assert np.allclose(mp.xyz[:3, 1], [0.0, 0.5, 0.5])  # points follow their keyframes
     assert np.allclose(t.T_last[:3, 3], [2.5, 0.5, 0.0])
     assert lc.pgo_seconds == 0.01
+    # a solve not done at its frame: tracking goes on, and it lands at the first frame done
+    snap2 = dict(poses=np.stack([mp.keyframes[k].T_wc.copy() for k in range(2)]))
+    lc._pending = dict(snap=snap2, kf=mp.keyframes[1], cand=mp.keyframes[0],
+                       assoc=np.full(1, -1), frames=1, future=Future())
+    for _ in range(3):
+        lc.poll()
+        assert lc._pending is not None and mp.keyframes[2].T_wc[1, 3] == 0.5
+    new2 = snap2["poses"].copy()
+    new2[1, 1, 3] += 0.25
+    lc._pending["future"].set_result(dict(poses=new2, seconds=np.array(0.5)))
+    lc.poll()
+    assert lc._pending is None and np.isclose(mp.keyframes[2].T_wc[1, 3], 0.75)
 
 
 def test_vocabulary_trained_in_the_background_is_adopted_at_a_fixed_keyframe():

@@ -9,7 +9,9 @@ a background thread and its outcome is taken a fixed number of frames later
 (``LoopParams.verify_after_frames``); an accepted loop's pose graph is solved in a helper
 process (:mod:`vslam.worker`: GTSAM holds the GIL, so in a thread it would stop tracking for
 the whole solve) and applied a fixed number of frames after that (``apply_after_frames``).
-Fixed frames, not "when the thread is done", so that runs repeat exactly.
+Fixed frames, not "when the thread is done", so that runs repeat exactly; only a pose graph
+still unsolved at its frame lands later, at the first frame it is done (``apply_wait_frames``),
+rather than stop tracking for the rest of its solve.
 
 Verification of a candidate keyframe C for the new keyframe Q: Q's features are matched by
 descriptor (ratio test) to the map points of C and its covisible keyframes, PnP-RANSAC gives Q's
@@ -81,6 +83,11 @@ class LoopParams:
     # (corridor, 3 laps: 3 frames, plus 2 per 100 keyframes in the graph so that a long solve
     # has finished when it is due: longest correction hold 1.13 -> 0.54 s, but ATE 0.0201 ->
     # 0.0223 m with 104 loops instead of 178; not taken)
+    apply_wait_frames: int = 30  # a pose graph not yet solved at its frame: tracking goes
+    # on, and the correction lands at the first frame it is done, waiting at most this many
+    # more frames before it holds tracking (0 = hold at once: runs repeat exactly whatever the
+    # machine's speed). Corridor, 3 laps: 13 of 83 solves were not done at their frame, the
+    # longest holding tracking 0.195 s (3 frames' time)
     verify_after_frames: int = 4  # a keyframe's loop candidates are verified in the
     # background on a copy of the points they need, and the outcome is taken (a loop accepted
     # or not) just before this many more frames are tracked, waiting if it is not ready: the
@@ -316,13 +323,15 @@ class LoopCloser:
         pend = self._pending
         if pend is not None:
             pend["frames"] -= 1
-            if pend["frames"] <= 0 or wait:
+            late = not pend["future"].done() and pend["frames"] > -self.p.apply_wait_frames
+            if wait or (pend["frames"] <= 0 and not late):
                 t0 = time.perf_counter()
                 res = pend["future"].result()
                 self.pgo_seconds += float(res["seconds"])
                 self._pending = None
                 self._correct(pend["snap"], res["poses"], pend["kf"], pend["cand"], pend["assoc"])
-                self.max_correct_s = max(self.max_correct_s, time.perf_counter() - t0)
+                if not wait:  # (the end of the run holds no tracking)
+                    self.max_correct_s = max(self.max_correct_s, time.perf_counter() - t0)
         for e in self._queue:
             e["frames"] -= 1
         # in order, each at its frame, or (one correction at a time) once the pending one
@@ -331,7 +340,8 @@ class LoopCloser:
             e = self._queue.popleft()
             t0 = time.perf_counter()
             self._take(e["job"], e["future"].result() if e["future"] is not None else None)
-            self.max_detect_s = max(self.max_detect_s, time.perf_counter() - t0)
+            if not wait:
+                self.max_detect_s = max(self.max_detect_s, time.perf_counter() - t0)
 
     def _correct(self, snap, new_poses, kf, cand, assoc):
         """Apply a solved pose graph, then fuse the query with the old place: its matched
