@@ -297,6 +297,16 @@ def test_loop_verified_on_a_copy_and_taken_at_a_fixed_frame():
     assert abs(lc.loops[0].correction_m - 0.1) < 0.02  # it undoes the 0.1 m drift
     lc.finish()
     assert lc._pending is None and not lc._queue
+    # a verification still running at its frame: tracking goes on, it is taken once done
+    from concurrent.futures import Future
+    lc._queue.append(dict(job=lc._prepare(mp.keyframes[1]), future=Future(), frames=1))
+    for _ in range(3):
+        lc.poll()
+        assert len(lc._queue) == 1 and len(lc.loops) == 1
+    lc._queue[0]["future"].set_result(_detect(lc._queue[0]["job"]))
+    lc.poll()
+    assert not lc._queue and len(lc.loops) == 2
+    lc.finish()
 
 
 def test_pose_graph_solved_in_a_helper_process_as_here():

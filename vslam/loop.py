@@ -11,7 +11,8 @@ process (:mod:`vslam.worker`: GTSAM holds the GIL, so in a thread it would stop 
 the whole solve) and applied a fixed number of frames after that (``apply_after_frames``).
 Fixed frames, not "when the thread is done", so that runs repeat exactly; only a pose graph
 still unsolved at its frame lands later, at the first frame it is done (``apply_wait_frames``),
-rather than stop tracking for the rest of its solve.
+rather than stop tracking for the rest of its solve; so does a verification still running at
+its frame (``verify_wait_frames``).
 
 Verification of a candidate keyframe C for the new keyframe Q: Q's features are matched by
 descriptor (ratio test) to the map points of C and its covisible keyframes, PnP-RANSAC gives Q's
@@ -92,6 +93,10 @@ class LoopParams:
     # background on a copy of the points they need, and the outcome is taken (a loop accepted
     # or not) just before this many more frames are tracked, waiting if it is not ready: the
     # same frame in every run. 0 = verified at once in the tracking thread
+    verify_wait_frames: int = 30  # a verification not done by its frame: tracking goes on
+    # and its outcome is taken at the first frame it is done, at most this many frames later
+    # (0 = wait for it then: runs repeat exactly whatever the machine's speed). Corridor, 3
+    # laps: the longest detection hold was 0.076 s, a verification still running at its frame
     verify_while_pending: bool = False  # keyframes made while a correction is pending are
     # verified too (taken once it has landed; a loop is a relative measurement). False:
     # ORB-SLAM's rule, none are. True, 3 laps: living room 0.0170 -> 0.0148 m, but corridor
@@ -318,8 +323,8 @@ class LoopCloser:
 
     def poll(self, wait: bool = False) -> None:
         """Call before each frame is tracked: applies a pending loop correction, and takes
-        the verifications, whose frame has come (``wait``: all of them now, e.g. at the end
-        of the run)."""
+        the verifications, whose frame has come, or (solved or verified late) the first frame
+        after it that they are done (``wait``: all of them now, e.g. at the end of the run)."""
         pend = self._pending
         if pend is not None:
             pend["frames"] -= 1
@@ -335,9 +340,13 @@ class LoopCloser:
         for e in self._queue:
             e["frames"] -= 1
         # in order, each at its frame, or (one correction at a time) once the pending one
-        # has landed, which is also at a fixed frame
+        # has landed
         while self._queue and self._pending is None and (wait or self._queue[0]["frames"] <= 0):
-            e = self._queue.popleft()
+            e = self._queue[0]
+            if (not wait and e["future"] is not None and not e["future"].done()
+                    and e["frames"] > -self.p.verify_wait_frames):
+                break  # still verifying: taken at the first frame it is done
+            self._queue.popleft()
             t0 = time.perf_counter()
             self._take(e["job"], e["future"].result() if e["future"] is not None else None)
             if not wait:
