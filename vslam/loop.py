@@ -328,8 +328,7 @@ class LoopCloser:
         pend = self._pending
         if pend is not None:
             pend["frames"] -= 1
-            late = not pend["future"].done() and pend["frames"] > -self.p.apply_wait_frames
-            if wait or (pend["frames"] <= 0 and not late):
+            if wait or (pend["frames"] <= 0 and not _running_late(pend, self.p.apply_wait_frames)):
                 t0 = time.perf_counter()
                 res = pend["future"].result()
                 self.pgo_seconds += float(res["seconds"])
@@ -343,8 +342,7 @@ class LoopCloser:
         # has landed
         while self._queue and self._pending is None and (wait or self._queue[0]["frames"] <= 0):
             e = self._queue[0]
-            if (not wait and e["future"] is not None and not e["future"].done()
-                    and e["frames"] > -self.p.verify_wait_frames):
+            if not wait and _running_late(e, self.p.verify_wait_frames):
                 break  # still verifying: taken at the first frame it is done
             self._queue.popleft()
             t0 = time.perf_counter()
@@ -433,6 +431,13 @@ class LoopCloser:
         if self._solver is not None:
             self._solver.close()
             self._solver = None
+
+
+def _running_late(entry, wait_frames: int) -> bool:
+    """Whether background work past its frame (``entry["frames"]`` ≤ 0) is still running and
+    may be waited for, without holding tracking, for more frames (at most ``wait_frames``)."""
+    fut = entry["future"]
+    return fut is not None and not fut.done() and entry["frames"] > -wait_frames
 
 
 def _agrees(p, C1, C2, m=None, deg=None):

@@ -114,8 +114,10 @@ def main() -> None:
     """The helper process: requests from stdin, replies to stdout, until stdin closes."""
     inp, out = sys.stdin.buffer, sys.stdout.buffer
     sys.stdout = sys.stderr  # anything printed by a task must not corrupt the replies
-    for name in TASKS:  # loaded now, while the first frames are tracked (GTSAM too: the
-        task_function(name)  # tasks import it lazily, and the first would wait ~0.5 s for it)
+    # loaded now, while the first frames are tracked; GTSAM too: the tasks import it lazily,
+    # and the first task would wait ~0.5 s for it
+    for name in TASKS:
+        task_function(name)
     import gtsam  # noqa: F401
     while True:
         try:
