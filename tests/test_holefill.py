@@ -75,7 +75,28 @@ def test_matches_nyu_toolbox(name):
     # the default solver stays inside its proven bound (FAST_TOLERANCE_M), below the 1 mm target
     fast, info = fill_depth(rgb, depth, return_info=True)
     assert np.abs(fast.astype(np.float64) - ref).max() <= FAST_TOLERANCE_M + 1e-6
-    assert info["iterations"] >= 1
+    assert info["iterations"] >= 1 and info["hole_residual"] < 1e-10
+    # the reported bound is a bound: the distance to the exact solve never exceeds it
+    dmax = valid.max()
+    bound_m = info["error_bound"] * dmax
+    assert bound_m <= FAST_TOLERANCE_M
+    assert np.abs(fast.astype(np.float64) - exact).max() <= bound_m + 2e-6  # + float32 rounding
+
+
+def test_fast_solver_one_thread_and_no_holes():
+    rng = np.random.default_rng(3)
+    rgb = rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    d = 1.0 + rng.random((48, 64))
+    full = fill_depth(rgb, d)  # nothing to fill: the soft constraint still smooths a little
+    assert np.abs(full - fill_depth(rgb, d, method="exact")).max() <= FAST_TOLERANCE_M
+    d[10:30, 5:40] = 0
+    d[:, :6] = 0
+    one = fill_depth(rgb, d, threads=1)
+    two = fill_depth(rgb, d, threads=2)
+    exact = fill_depth(rgb, d, method="exact")
+    assert np.abs(one - exact).max() <= FAST_TOLERANCE_M and np.abs(two - exact).max() <= FAST_TOLERANCE_M
+    with pytest.raises(ValueError, match="unknown solver"):
+        fill_depth(rgb, d, method="multigrid")
 
 
 def test_edge_cases():

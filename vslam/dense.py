@@ -11,7 +11,7 @@ import numpy as np
 
 from .errors import SequenceError
 from .fileio import atomic_dir, atomic_path, write_image, write_json
-from .holefill import fill_depth
+from .holefill import fill_depth, keep_freed_memory
 from .io.native import depth_to_png16, frame_name
 from .stereo import StereoParams, depth_errors, stereo_depth
 
@@ -53,6 +53,8 @@ def run_depth(seq, out, fill: bool = True, every: int = 1, max_frames: int | Non
     if max_frames is not None:
         idx = idx[:max_frames]
     preview_at = set(np.linspace(0, len(idx) - 1, min(previews, len(idx))).astype(int).tolist())
+    if fill:
+        keep_freed_memory()  # frame after frame reuses the solver's memory (see its doc)
     rows = []
     bar = None
     if progress:
