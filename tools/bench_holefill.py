@@ -4,7 +4,7 @@
 Side by side in one run: the straight port (scipy ``spsolve``, the reference ~4.5 s/frame), the
 exact mode (one SuperLU factorisation, minimum-degree ordering on A+Aᵀ, no pivoting) and the
 default fast mode (GMRES on the known pixels' Schur complement, the hole block factorised by
-nested dissection with dense fronts (vslam.gridlu), proven max error 0.5 mm; 2 threads unless
+nested dissection with dense fronts (vslam.gridlu), proven max error 0.8 mm; 2 threads unless
 --threads 1). Like ``vslam depth``, the run asks malloc to keep freed memory for reuse
 (holefill.keep_freed_memory; --default-malloc to leave it). Each frame runs --repeats times per method, interleaved; the median counts (this
 machine's timings vary by ±20 % from run to run). The first call compiles the numba kernels

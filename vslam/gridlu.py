@@ -44,22 +44,30 @@ def dissect(r, c, leaf=32, window=0.15):
     """Nested dissection of pixels (r, c): (node of each pixel, parent of each node).
 
     Node ids grow from the root down (a child's id is larger than its parent's), so decreasing
-    id is an elimination order. A box with more than ``leaf`` pixels spanning at least 3 lines
-    is cut at the line with the fewest pixels within ``window`` of its middle."""
+    id is an elimination order; ids are given depth first, so it is a postorder too. A box with
+    more than ``leaf`` pixels spanning at least 3 lines is cut at the line with the fewest
+    pixels within ``window`` of its middle."""
     n = len(r)
     idx = np.arange(n)
     node_of = np.zeros(n, np.int64)
     parent = np.empty(n + 1, np.int64)
+    # the stack of boxes to cut: pixel range in idx, parent, bounding box
     sa = np.empty(n + 1, np.int64)
     sb = np.empty(n + 1, np.int64)
     spar = np.empty(n + 1, np.int64)
-    tmp = np.empty(n, np.int64)
+    box = np.empty((n + 1, 4), np.int64)
+    low = np.empty(n, np.int64)
+    high = np.empty(n, np.int64)
     top = 0
     nn = 0
     if n > 0:
         sa[0] = 0
         sb[0] = n
         spar[0] = -1
+        box[0, 0] = r.min()
+        box[0, 1] = r.max()
+        box[0, 2] = c.min()
+        box[0, 3] = c.max()
         top = 1
     while top > 0:
         top -= 1
@@ -68,16 +76,7 @@ def dissect(r, c, leaf=32, window=0.15):
         v = nn
         nn += 1
         parent[v] = spar[top]
-        r0 = r[idx[a]]
-        r1 = r0
-        c0 = c[idx[a]]
-        c1 = c0
-        for t in range(a, b):
-            i = idx[t]
-            r0 = min(r0, r[i])
-            r1 = max(r1, r[i])
-            c0 = min(c0, c[i])
-            c1 = max(c1, c[i])
+        r0, r1, c0, c1 = box[top, 0], box[top, 1], box[top, 2], box[top, 3]
         use_r = (r1 - r0) >= (c1 - c0)
         lo = r0 if use_r else c0
         hi = r1 if use_r else c1
@@ -96,35 +95,44 @@ def dissect(r, c, leaf=32, window=0.15):
         for q in range(q0, q1 + 1):
             if hist[q - lo] < hist[s - lo]:
                 s = q
+        # one pass: below the cut to `low`, above to `high`, the cut line stays at this node;
+        # the halves' bounding boxes on the way
         nl = 0
-        for t in range(a, b):  # three-way partition: below, above, then the cut line
+        nh = 0
+        lb = np.array([r1, r0, c1, c0])
+        hb = np.array([r1, r0, c1, c0])
+        for t in range(a, b):
             i = idx[t]
-            if (r[i] if use_r else c[i]) < s:
-                tmp[nl] = i
+            key = r[i] if use_r else c[i]
+            if key < s:
+                low[nl] = i
                 nl += 1
-        nr = nl
-        for t in range(a, b):
-            i = idx[t]
-            if (r[i] if use_r else c[i]) > s:
-                tmp[nr] = i
-                nr += 1
-        ns = nr
-        for t in range(a, b):
-            i = idx[t]
-            if (r[i] if use_r else c[i]) == s:
-                tmp[ns] = i
-                ns += 1
+                lb[0] = min(lb[0], r[i])
+                lb[1] = max(lb[1], r[i])
+                lb[2] = min(lb[2], c[i])
+                lb[3] = max(lb[3], c[i])
+            elif key > s:
+                high[nh] = i
+                nh += 1
+                hb[0] = min(hb[0], r[i])
+                hb[1] = max(hb[1], r[i])
+                hb[2] = min(hb[2], c[i])
+                hb[3] = max(hb[3], c[i])
+            else:
                 node_of[i] = v
-        idx[a:b] = tmp[:ns]
+        idx[a:a + nl] = low[:nl]
+        idx[a + nl:a + nl + nh] = high[:nh]
         if nl > 0:
             sa[top] = a
             sb[top] = a + nl
             spar[top] = v
+            box[top] = lb
             top += 1
-        if nr > nl:
+        if nh > 0:
             sa[top] = a + nl
-            sb[top] = a + nr
+            sb[top] = a + nl + nh
             spar[top] = v
+            box[top] = hb
             top += 1
     return node_of, parent[:nn]
 
@@ -133,7 +141,7 @@ def dissect(r, c, leaf=32, window=0.15):
 def _symbolic(ip, ix, node_of, parent):
     """Positions (elimination order by decreasing node id), each node's own position range
     ``s[t]:s[t+1]`` (t = rank = K-1-id), its children, and its boundary: the later positions its
-    subtree touches, sorted (``bl[bstart[t]:bstart[t+1]]``)."""
+    subtree touches (``bl[bstart[t]:bstart[t+1]]``), its parent's own ones first."""
     n = len(node_of)
     K = len(parent)
     cnt = np.zeros(K, np.int64)
@@ -192,7 +200,18 @@ def _symbolic(ip, ix, node_of, parent):
             grown = np.empty(2 * len(bl) + k, np.int64)
             grown[:len(bl)] = bl
             bl = grown
-        bl[bstart[t]:bstart[t] + k] = np.sort(tmp[:k])
+        # the parent's own pixels first (its extend-add relies on it), then the ancestors'
+        v = K - 1 - t
+        pe = s[K - parent[v]] if parent[v] >= 0 else 0
+        w = bstart[t]
+        for u in range(k):
+            if tmp[u] < pe:
+                bl[w] = tmp[u]
+                w += 1
+        for u in range(k):
+            if tmp[u] >= pe:
+                bl[w] = tmp[u]
+                w += 1
         bstart[t + 1] = bstart[t] + k
     return s, order, pos, chs, chl, bstart, bl[:bstart[K]]
 
@@ -232,7 +251,7 @@ def _factor_nodes(ranks, ip, ix, dt, ipT, ixT, dtT, s, order, pos, chs, chl, bst
             cb0 = bstart[ct]
             kc = bstart[ct + 1] - cb0
             o = offU[ct]
-            own = 0  # a child's boundary is sorted: first this node's own pixels, then later ones
+            own = 0  # a child's boundary lists this node's own pixels first, then later ones
             while own < kc and bl[cb0 + own] < e:
                 own += 1
             for a in range(kc):
@@ -372,18 +391,23 @@ class GridLU:
     """LU of a sparse n×n matrix whose unknowns are pixels at ``rows``/``cols`` and whose
     nonzeros couple only pixels at most one row and one column apart (a symmetric pattern).
 
-    Made from the pattern (CSR ``indptr``/``indices``): the dissection and the symbolic
+    Made from the pattern (CSR ``indptr``/``indices``, and optionally the position of each
+    entry's transpose): the dissection and the symbolic
     factorisation; :meth:`factor` then takes the values (in the pattern's order), and
     :meth:`solve` solves. ``threads=2`` factorises and solves the two halves under the root
     separator in parallel."""
 
-    def __init__(self, indptr, indices, rows, cols, leaf: int = 32, threads: int = 1):
+    def __init__(self, indptr, indices, rows, cols, leaf: int = 32, threads: int = 1,
+                 transpose=None):
         ip = np.ascontiguousarray(indptr, np.int64)
-        ix = np.ascontiguousarray(indices, np.int64)
+        ix = np.ascontiguousarray(indices)
+        if ix.dtype not in (np.int32, np.int64):
+            ix = ix.astype(np.int64)
         n = len(ip) - 1
         self.n = n
         self._ip, self._ix = ip, ix
-        self._tp = _transpose_map(ip, ix)
+        # where entry (j, i) is, for each entry (i, j); given by callers who know it already
+        self._tp = _transpose_map(ip, ix) if transpose is None else transpose
         if (self._tp < 0).any():
             raise ValueError("GridLU needs a structurally symmetric pattern")
         node_of, parent = dissect(np.ascontiguousarray(rows, np.int64),

@@ -104,35 +104,42 @@ def _stencil(gray: np.ndarray, known: np.ndarray, alpha: float, threads: int = 1
 
 @njit(cache=True, nogil=True)
 def _pattern(inside, H, W):
-    """CSR pattern of the pixels where ``inside`` (column-major, n) over their 3×3 neighbours that
-    are also inside, indexed over those pixels; and each entry's row pixel and slot."""
+    """CSR pattern of the pixels where ``inside`` (column-major, n) over their 3×3 neighbours
+    that are also inside, indexed over those pixels; each entry's row pixel and slot; and the
+    position of its transpose (entry (q, p) for entry (p, q): the pattern is symmetric)."""
     n = H * W
-    idx = np.full(n, -1, np.int64)
+    idx = np.full(n, -1, np.int32)
     m = 0
     for p in range(n):
         if inside[p]:
             idx[p] = m
             m += 1
     ip = np.zeros(m + 1, np.int64)
-    ix = np.empty(9 * m, np.int64)
-    rowpix = np.empty(9 * m, np.int64)
-    slot = np.empty(9 * m, np.int64)
+    ix = np.empty(9 * m, np.int32)
+    rowpix = np.empty(9 * m, np.int32)
+    slot = np.empty(9 * m, np.int8)
+    spos = np.empty((m, 9), np.int32)  # row, slot -> entry position
     pos = 0
-    for p in range(n):
-        if not inside[p]:
-            continue
-        a = p // H
-        b = p - a * H
-        for o in range(9):
-            aa = a + o // 3 - 1
-            bb = b + o % 3 - 1
-            if 0 <= aa < W and 0 <= bb < H and inside[aa * H + bb]:
-                ix[pos] = idx[aa * H + bb]
-                rowpix[pos] = p
-                slot[pos] = o
-                pos += 1
-        ip[idx[p] + 1] = pos
-    return ip, ix[:pos], rowpix[:pos], slot[:pos]
+    for a in range(W):
+        for b in range(H):
+            p = a * H + b
+            if not inside[p]:
+                continue
+            i = idx[p]
+            for o in range(9):
+                aa = a + o // 3 - 1
+                bb = b + o % 3 - 1
+                if 0 <= aa < W and 0 <= bb < H and inside[aa * H + bb]:
+                    ix[pos] = idx[aa * H + bb]
+                    rowpix[pos] = p
+                    slot[pos] = o
+                    spos[i, o] = pos
+                    pos += 1
+            ip[i + 1] = pos
+    tp = np.empty(pos, np.int64)
+    for e in range(pos):
+        tp[e] = spos[ix[e], 8 - slot[e]]
+    return ip, ix[:pos], rowpix[:pos], slot[:pos], tp
 
 
 @njit(cache=True, nogil=True)
@@ -198,7 +205,7 @@ def _rhs_at(S, u, H, rows, rhs):
 
 def _csr(S: np.ndarray, H: int, W: int) -> sp.csr_matrix:
     """The stencil as a CSR matrix (every neighbour inside the image is an entry)."""
-    ip, ix, rowpix, slot = _pattern(np.ones(H * W, np.bool_), H, W)
+    ip, ix, rowpix, slot, _ = _pattern(np.ones(H * W, np.bool_), H, W)
     return sp.csr_matrix((_gather(S, rowpix, slot), ix, ip), shape=(H * W, H * W))
 
 
@@ -236,9 +243,9 @@ class _HoleBlock:
 
     def __init__(self, known, H, W, threads):
         holes = ~known
-        ip, ix, self.rowpix, self.slot = _pattern(holes, H, W)
+        ip, ix, self.rowpix, self.slot, tp = _pattern(holes, H, W)
         h = np.flatnonzero(holes)
-        self.lu = GridLU(ip, ix, h % H, h // H, threads=threads) if len(h) else None
+        self.lu = GridLU(ip, ix, h % H, h // H, threads=threads, transpose=tp) if len(h) else None
 
     def factor(self, S):
         if self.lu is not None:
@@ -371,7 +378,10 @@ def keep_freed_memory(limit_bytes: int = 1 << 30) -> bool:
     return bool(mallopt(M_MMAP_THRESHOLD, limit)) and bool(mallopt(M_TRIM_THRESHOLD, limit))
 
 
-FAST_TOLERANCE_M = 5e-4  # the fast solver's proven max error, metres (half the 1 mm target)
+# the fast solver's proven max error, metres: inside the 1 mm target with room for the float32
+# output's rounding (~1e-6 m at 10 m). At 0.5 mm the 7 Kinect frames took 4 GMRES iterations
+# each; at 0.8 mm six take 3 (~30 ms less), their errors then 0.3-0.5 mm.
+FAST_TOLERANCE_M = 8e-4
 
 
 def fill_depth(rgb: np.ndarray, depth: np.ndarray, alpha: float = 1.0, method: str = "fast",
