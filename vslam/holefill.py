@@ -9,7 +9,9 @@ The system, exactly as in the toolbox:
   ``csig = max(0.6 · var(window incl. centre), -min_n (g_n - g_c)² / ln 0.01, 2e-6)``;
 - ``A = I - W``, ``G = diag(known · alpha)``; solve ``(A + G) x = G d`` (pixels column-major).
 
-Solvers: see :func:`solve_system`.
+Solvers: 'fast' (default, :func:`_schur_gmres`: a nested-dissection LU of the holes and their
+neighbours, :mod:`vslam.gridlu`, and GMRES on the other pixels to a proven max-error bound),
+'exact' and 'spsolve' (:func:`solve_system`). The system is built by numba kernels.
 """
 from __future__ import annotations
 
@@ -389,8 +391,10 @@ def fill_depth(rgb: np.ndarray, depth: np.ndarray, alpha: float = 1.0, method: s
     """Fill the holes of ``depth`` (metres, 0 = hole) guided by ``rgb`` (H×W×3 uint8 or [0, 1]).
 
     ``method`` 'fast' (default) is within ``tol_m`` of the exact solution everywhere (a bound,
-    not an estimate); 'exact' reproduces the toolbox to float32 precision (see
-    :func:`solve_system`). Never returns NaN or inf; an all-hole map comes back as all holes.
+    not an estimate: ``info["error_bound"]`` × the largest depth); 'exact' reproduces the
+    toolbox to float32 precision (see :func:`solve_system`). ``threads`` = 2 builds and
+    factorises in two threads (one is about as fast: the work is memory-bound). Never returns
+    NaN or inf; an all-hole map comes back as all holes.
     """
     t0 = time.perf_counter()
     if method not in ("fast", "exact", "spsolve"):
