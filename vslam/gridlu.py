@@ -392,9 +392,8 @@ class GridLU:
     nonzeros couple only pixels at most one row and one column apart (a symmetric pattern).
 
     Made from the pattern (CSR ``indptr``/``indices``, and optionally the position of each
-    entry's transpose): the dissection and the symbolic
-    factorisation; :meth:`factor` then takes the values (in the pattern's order), and
-    :meth:`solve` solves. ``threads=2`` factorises and solves the two halves under the root
+    entry's transpose): the dissection and the symbolic factorisation; :meth:`factor` then
+    takes the values (in the pattern's order), and :meth:`solve` solves. ``threads=2`` factorises and solves the two halves under the root
     separator in parallel."""
 
     def __init__(self, indptr, indices, rows, cols, leaf: int = 32, threads: int = 1,
