@@ -39,6 +39,15 @@ def one_blas_thread():
     return _controller.limit(limits=1, user_api="blas")
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _grow(box, r, c):
+    """Grow the bounding box (rmin, rmax, cmin, cmax) to hold pixel (r, c)."""
+    box[0] = min(box[0], r)
+    box[1] = max(box[1], r)
+    box[2] = min(box[2], c)
+    box[3] = max(box[3], c)
+
+
 @njit(cache=True, nogil=True)
 def dissect(r, c, leaf=32, window=0.15):
     """Nested dissection of pixels (r, c): (node of each pixel, parent of each node).
@@ -107,17 +116,11 @@ def dissect(r, c, leaf=32, window=0.15):
             if key < s:
                 low[nl] = i
                 nl += 1
-                lb[0] = min(lb[0], r[i])
-                lb[1] = max(lb[1], r[i])
-                lb[2] = min(lb[2], c[i])
-                lb[3] = max(lb[3], c[i])
+                _grow(lb, r[i], c[i])
             elif key > s:
                 high[nh] = i
                 nh += 1
-                hb[0] = min(hb[0], r[i])
-                hb[1] = max(hb[1], r[i])
-                hb[2] = min(hb[2], c[i])
-                hb[3] = max(hb[3], c[i])
+                _grow(hb, r[i], c[i])
             else:
                 node_of[i] = v
         idx[a:a + nl] = low[:nl]
