@@ -121,9 +121,10 @@ class TrackerParams:
     loop_closing: bool = True
     refit_frames: bool = True  # after the run, every frame's pose refitted to the final map
     global_ba_iterations: int = 10  # after a run that closed loops: global BA (0 = none)
-    global_ba_rounds: int = 2  # global BA again after its outliers are removed (the
+    global_ba_rounds: int = 3  # global BA again after its outliers are removed (the
     # observations left out as gross outliers are looked at again too). Corridor 3 laps,
-    # keyframe ATE after round 1 / 2 / 3: 0.0254 / 0.0208 / 0.0194 m (10, 8, 5 iterations)
+    # keyframe ATE after round 1 / 2 / 3: 0.0254 / 0.0208 / 0.0194 m (10, 8, 5 iterations);
+    # all frames, 2 rounds: 0.0201 m, 3 rounds: 0.0175 m (one run each; ~8 s more at the end)
     global_ba_max_depth_baselines: float = 1000.0  # points further away are left out of it
     loop: object = None  # LoopParams (None = defaults)
     mapping_after_frames: int = 1  # local BA solved in the helper process (vslam.worker),
