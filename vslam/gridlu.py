@@ -220,9 +220,11 @@ def _symbolic(ip, ix, node_of, parent):
 
 
 @njit(cache=True, nogil=True)
-def _factor_nodes(ranks, ip, ix, dt, ipT, ixT, dtT, s, order, pos, chs, chl, bstart, bl,
+def _factor_nodes(ranks, ip, ix, dt, dtT, s, order, pos, chs, chl, bstart, bl,
                   offI, offX, offU, Finv, Xp, F21p, Up, loc):
-    """Factorise the nodes ``ranks`` (increasing: children first). ``loc`` is scratch (n,)."""
+    """Factorise the nodes ``ranks`` (increasing: children first). The pattern (ip, ix) is
+    symmetric: ``dtT[jj]`` is the value of the transpose of entry jj, A[ix[jj], i] for row i.
+    ``loc`` is scratch (n,)."""
     for t in ranks:
         st = s[t]
         e = s[t + 1]
@@ -241,14 +243,11 @@ def _factor_nodes(ranks, ip, ix, dt, ipT, ixT, dtT, s, order, pos, chs, chl, bst
             li = p - st
             for jj in range(ip[i], ip[i + 1]):
                 q = pos[ix[jj]]
-                if q >= e:
+                if q >= e:  # a later pixel j: entries (i, j) and, by symmetry, (j, i)
                     F12[li, loc[q]] += dt[jj]
+                    F21[loc[q], li] += dtT[jj]
                 elif q >= st:
                     F11[li, q - st] += dt[jj]
-            for jj in range(ipT[i], ipT[i + 1]):
-                q = pos[ixT[jj]]
-                if q >= e:
-                    F21[loc[q], li] += dtT[jj]
         for u in range(chs[t], chs[t + 1]):  # extend-add the children's Schur complements
             ct = chl[u]
             cb0 = bstart[ct]
@@ -396,8 +395,8 @@ class GridLU:
 
     Made from the pattern (CSR ``indptr``/``indices``, and optionally the position of each
     entry's transpose): the dissection and the symbolic factorisation; :meth:`factor` then
-    takes the values (in the pattern's order), and :meth:`solve` solves. ``threads=2`` factorises and solves the two halves under the root
-    separator in parallel."""
+    takes the values (in the pattern's order), and :meth:`solve` solves. ``threads=2``
+    factorises and solves the two halves under the root separator in parallel."""
 
     def __init__(self, indptr, indices, rows, cols, leaf: int = 32, threads: int = 1,
                  transpose=None):
@@ -448,8 +447,8 @@ class GridLU:
         Xp = np.empty(offX[-1])
         F21p = np.empty(offX[-1])
         Up = np.empty(offU[-1])
-        # the pattern is symmetric, so the transpose's CSR is the same pattern, values permuted
-        args = (self._ip, self._ix, data, self._ip, self._ix, data[self._tp],
+        # the pattern is symmetric: the transpose's values are the same entries, permuted
+        args = (self._ip, self._ix, data, data[self._tp],
                 s, order, pos, chs, chl, bstart, bl, offI, offX, offU, Finv, Xp, F21p, Up)
         b0, b1, top = self._br
         with one_blas_thread():

@@ -352,7 +352,8 @@ def solve_system(A: sp.csr_matrix, b: np.ndarray, method: str = "exact"):
         x = lu.solve(b)
         info["lu_nnz"] = int(lu.nnz)
     else:
-        raise ValueError(f"unknown solver {method!r} (fast, exact or spsolve)")
+        raise ValueError(f"unknown solver {method!r} (exact or spsolve; 'fast' works on the "
+                         f"stencil: fill_depth)")
     info["residual"] = float(np.linalg.norm(A @ x - b) / max(np.linalg.norm(b), 1e-300))
     return x, info
 
