@@ -285,7 +285,9 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
     Touches nothing but ``prob`` (GTSAM holds the GIL while it optimises: in a thread it
     runs no faster, see :mod:`vslam.worker`)."""
     import gtsam
-    from gtsam.symbol_shorthand import L, X
+    from gtsam.symbol_shorthand import X
+    if np.any(np.diff(prob.points) <= 0):
+        raise ValueError("solve_ba: the problem's point ids must be sorted and unique")
     K = gtsam.Cal3_S2Stereo(cam.fx, cam.fy, 0.0, cam.cx, cam.cy, cam.baseline)
     Km = gtsam.Cal3_S2(cam.fx, cam.fy, 0.0, cam.cx, cam.cy)
     graph = gtsam.NonlinearFactorGraph()
@@ -296,22 +298,39 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
                for s in inv_sigma2_levels]
     noise_m = [gtsam.noiseModel.Robust.Create(hub_m, gtsam.noiseModel.Isotropic.Sigma(2, 1 / np.sqrt(s)))
                for s in inv_sigma2_levels]
+    # keys: a point's is its id (a plain integer, as gtsam.utilities' batch inserts want),
+    # a pose's the symbol X(keyframe id); the graph is built from arrays, not factor by factor
+    # in Python where that can be helped (~5 µs a factor)
+    x0 = X(0)
     # fixed poses: a very tight prior (a hard NonlinearEquality forces slow QR elimination)
     tight = gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)
     for k, T in prob.poses.items():
-        values.insert(X(k), gtsam.Pose3(T))
+        values.insert(x0 + k, gtsam.Pose3(T))
         if k in prob.fixed:
-            graph.add(gtsam.PriorFactorPose3(X(k), gtsam.Pose3(T), tight))
+            graph.add(gtsam.PriorFactorPose3(x0 + k, gtsam.Pose3(T), tight))
+    insert = values.insert
     for p, xyz in zip(prob.points.tolist(), prob.xyz):
-        values.insert(L(p), xyz)
-    for k, p, u, v, r, lvl in zip(prob.kf.tolist(), prob.pid.tolist(), prob.u.tolist(),
-                                  prob.v.tolist(), prob.ur.tolist(), prob.level.tolist()):
-        if r >= 0:
-            graph.add(gtsam.GenericStereoFactor3D(gtsam.StereoPoint2(u, r, v), noise_s[lvl],
-                                                  X(k), L(p), K))
-        else:
-            graph.add(gtsam.GenericProjectionFactorCal3_S2(np.array([u, v]), noise_m[lvl],
-                                                           X(k), L(p), Km))
+        insert(p, xyz)
+    stereo = prob.ur >= 0
+    mono = np.flatnonzero(~stereo)
+    # monocular factors in one batch per (keyframe, pyramid level)
+    group = prob.kf[mono] * len(inv_sigma2_levels) + prob.level[mono]
+    mono = mono[np.argsort(group, kind="stable")]
+    group = np.sort(group, kind="stable")
+    cuts = np.r_[0, np.flatnonzero(np.diff(group)) + 1, mono.size]
+    pid_f = prob.pid.astype(np.float64)
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        o = mono[a:b]
+        k, lvl = divmod(int(group[a]), len(inv_sigma2_levels))
+        gtsam.utilities.insertProjectionFactors(
+            graph, x0 + k, pid_f[o], np.ascontiguousarray(np.stack([prob.u[o], prob.v[o]])),
+            noise_m[lvl], Km)
+    st = np.flatnonzero(stereo)
+    add, factor, meas = graph.add, gtsam.GenericStereoFactor3D, gtsam.StereoPoint2
+    for x, p, u, v, r, lvl in zip((prob.kf[st] + x0).tolist(), prob.pid[st].tolist(),
+                                  prob.u[st].tolist(), prob.v[st].tolist(),
+                                  prob.ur[st].tolist(), prob.level[st].tolist()):
+        add(factor(meas(u, r, v), noise_s[lvl], x, p, K))
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(iterations)
     params.setRelativeErrorTol(relative_tol)
@@ -320,10 +339,13 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
     if ordering == "points_first":  # the Schur complement: points, then poses
         order = gtsam.Ordering()
         for p in prob.points.tolist():
-            order.push_back(L(p))
+            order.push_back(p)
         for k in sorted(prob.poses):
-            order.push_back(X(k))
+            order.push_back(x0 + k)
         params.setOrdering(order)
+        # sequential elimination: with this ordering (a clique per point, then the poses)
+        # it is ~12 % faster than multifrontal, same result (KITTI seq1_51's local BAs)
+        params.setLinearSolverType("SEQUENTIAL_CHOLESKY")
     else:
         params.setOrderingType(ordering)
     try:
@@ -338,19 +360,18 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
             weak = gtsam.noiseModel.Diagonal.Sigmas(np.array([r, r, r, t, t, t]))
             for k, T in prob.poses.items():
                 if k not in prob.fixed:
-                    graph.add(gtsam.PriorFactorPose3(X(k), gtsam.Pose3(T), weak))
+                    graph.add(gtsam.PriorFactorPose3(x0 + k, gtsam.Pose3(T), weak))
             optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
             result = optimizer.optimize()
             prob.held = True
     except RuntimeError:
         return None
-    poses = {k: (T, result.atPose3(X(k)).matrix()) for k, T in prob.poses.items()
+    poses = {k: (T, result.atPose3(x0 + k).matrix()) for k, T in prob.poses.items()
              if k not in prob.fixed}
     prob.iterations = optimizer.iterations()
-    xyz = np.stack([result.atPoint3(L(p)) for p in prob.points.tolist()])
+    xyz = gtsam.utilities.extractPoint3(result)  # in key order: prob.points is sorted
     # outlier observations, with the optimised values
-    where = {p: i for i, p in enumerate(prob.points.tolist())}
-    Pi = np.fromiter((where[p] for p in prob.pid.tolist()), np.int64, len(prob.pid))
+    Pi = np.searchsorted(prob.points, prob.pid)
     outliers = []
     for k in prob.poses:
         o = np.flatnonzero(prob.kf == k)
