@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
+from numba import njit
 
 def hamming(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamming distances between descriptor arrays broadcast against each other (…×32 uint8)."""
@@ -99,6 +99,60 @@ class ORBExtractor:
                         np.fromiter((k.octave for k in kps), np.int32, len(kps)), desc)
 
 
+@njit(cache=True, nogil=True)
+def _sad_profile(left_img, right_img, xi, yi, xr, w, L):
+    """Stereo refinement's SAD profile: for each match (left pixel xi, yi; right column xr),
+    the SAD between the left (2w+1)² window and the right one centred at xr + k - L, both
+    less their centre pixel (ORB-SLAM's illumination rule), for k = 0 … 2L; and the same for
+    the four half windows (left, right, top and bottom, each with the centre row or column).
+    Returns (sad (n, 2L+1), halves (4, n, 2L+1))."""
+    n = xi.shape[0]
+    K = 2 * L + 1
+    S = 2 * w + 1
+    sad = np.zeros((n, K), np.int32)
+    halves = np.zeros((4, n, K), np.int32)
+    lp = np.empty((S, S), np.int32)
+    col = np.empty(S, np.int32)
+    for i in range(n):
+        x, y, r = xi[i], yi[i], xr[i]
+        cl = np.int32(left_img[y, x])
+        for a in range(S):
+            for b in range(S):
+                lp[a, b] = np.int32(left_img[y - w + a, x - w + b]) - cl
+        for k in range(K):
+            c0 = r + k - L - w
+            cr = np.int32(right_img[y, r + k - L])
+            col[:] = 0
+            th = 0
+            bh = 0
+            for a in range(S):
+                row = 0
+                for b in range(S):
+                    d = lp[a, b] - np.int32(right_img[y - w + a, c0 + b]) + cr
+                    d = abs(d)
+                    row += d
+                    col[b] += d
+                if a <= w:
+                    th += row
+                if a >= w:
+                    bh += row
+            lh = 0
+            for b in range(w + 1):
+                lh += col[b]
+            rh = 0
+            for b in range(w, S):
+                rh += col[b]
+            halves[0, i, k] = lh
+            halves[1, i, k] = rh
+            halves[2, i, k] = th
+            halves[3, i, k] = bh
+            tot = 0
+            for b in range(S):
+                tot += col[b]
+            sad[i, k] = tot
+    return sad, halves
+
+
 def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_img: np.ndarray,
                  bf: float, scales: np.ndarray, max_dist: int = 64, min_depth: float = 0.1,
                  max_cands: int = 48, ratio: float = 0.8,
@@ -153,22 +207,7 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
     good, xi, yi, xr = good[inside], xi[inside], yi[inside], xr[inside]
     if good.size == 0:
         return ur, depth
-    dy = np.arange(-w, w + 1)
-    Li = left_img.astype(np.int16)
-    Ri = right_img.astype(np.int16)
-    patch = Li[yi[:, None, None] + dy[None, :, None], xi[:, None, None] + dy[None, None, :]]
-    patch -= patch[:, w:w + 1, w:w + 1]
-    sx = np.arange(-w - L, w + L + 1)
-    strip = Ri[yi[:, None, None] + dy[None, :, None], xr[:, None, None] + sx[None, None, :]]
-    # SAD of the centre-normalised windows (ORB-SLAM's illumination rule) at 2L+1 offsets,
-    # all at once: (feature, row, offset, column) absolute differences, at most 510 each
-    win = sliding_window_view(strip, 2 * w + 1, axis=2)
-    ad = np.abs(patch[:, :, None, :] - win + strip[:, w, w:w + 2 * L + 1][:, None, :, None])
-    cs = ad.sum(axis=1, dtype=np.int16).astype(np.int32)  # per column: at most 11 · 510
-    rs = ad.sum(axis=3, dtype=np.int16).astype(np.int32)  # per row
-    sad = cs.sum(2)
-    halves = np.stack([cs[:, :, :w + 1].sum(2), cs[:, :, w:].sum(2),  # left, right,
-                       rs[:, :w + 1].sum(1), rs[:, w:].sum(1)])  # top, bottom halves
+    sad, halves = _sad_profile(left_img, right_img, xi, yi, xr, w, L)
     kbest = sad.argmin(1)
     interior = (kbest > 0) & (kbest < 2 * L)
     kb = np.clip(kbest, 1, 2 * L - 1)
