@@ -100,6 +100,54 @@ class ORBExtractor:
 
 
 @njit(cache=True, nogil=True)
+def popcount64(x):
+    """Set bits of a uint64 (numba; SWAR)."""
+    x = x - ((x >> np.uint64(1)) & np.uint64(0x5555555555555555))
+    x = (x & np.uint64(0x3333333333333333)) + ((x >> np.uint64(2)) & np.uint64(0x3333333333333333))
+    x = (x + (x >> np.uint64(4))) & np.uint64(0x0F0F0F0F0F0F0F0F)
+    return (x * np.uint64(0x0101010101010101)) >> np.uint64(56)
+
+
+@njit(cache=True, nogil=True)
+def _row_candidates(lxy, loct, ldesc, rxy, roct, rdesc, order, lo, hi, max_cands, max_disp):
+    """Stereo matching's search along the row: for each left feature, the right features
+    ``order[lo:hi]`` (at most ``max_cands``; those sorted by y inside its band) with a
+    disparity in [0, max_disp) and a pyramid level at most one apart; the nearest descriptor
+    (the first of equals) and the nearest among the others more than 3 px away from it.
+    Returns (best right index or -1, its distance, that second distance); 999 = none."""
+    n = lxy.shape[0]
+    best = np.full(n, -1, np.int64)
+    d_best = np.full(n, 999, np.int32)
+    second = np.full(n, 999, np.int32)
+    md = np.float32(max_disp)
+    dist = np.empty(max_cands, np.int32)
+    for i in range(n):
+        end = min(hi[i], lo[i] + max_cands)
+        m = end - lo[i]
+        b, bj = 999, -1
+        for s in range(m):
+            c = order[lo[i] + s]
+            d = lxy[i, 0] - rxy[c, 0]
+            dist[s] = 999
+            if d >= 0 and d < md and abs(roct[c] - loct[i]) <= 1:
+                h = 0
+                for w in range(4):
+                    h += popcount64(ldesc[i, w] ^ rdesc[c, w])
+                dist[s] = h
+                if h < b:
+                    b, bj = h, c
+        if bj < 0:
+            continue
+        sec = 999
+        xb = rxy[bj, 0]
+        for s in range(m):
+            if dist[s] < sec and abs(rxy[order[lo[i] + s], 0] - xb) > np.float32(3.0):
+                sec = dist[s]
+        best[i], d_best[i], second[i] = bj, b, sec
+    return best, d_best, second
+
+
+@njit(cache=True, nogil=True)
 def _sad_profile(left_img, right_img, xi, yi, xr, w, L):
     """Stereo refinement's SAD profile: for each match (left pixel xi, yi; right column xr),
     the SAD between the left (2w+1)² window and the right one centred at xr + k - L, both
@@ -153,6 +201,16 @@ def _sad_profile(left_img, right_img, xi, yi, xr, w, L):
     return sad, halves
 
 
+def warm_up() -> None:
+    """Load (or compile, the first time) the numba kernels of :func:`stereo_match` now, with
+    the argument types it passes, so that the first frame does not pay for it (~0.5 s)."""
+    z, u8 = np.zeros, np.uint8
+    _sad_profile(z((1, 1), u8), z((1, 1), u8), z(0, np.int64), z(0, np.int64), z(0, np.int64),
+                 5, 5)
+    f2, i4, d4, i8 = z((0, 2), np.float32), z(0, np.int32), z((0, 4), np.uint64), z(0, np.int64)
+    _row_candidates(f2, i4, d4, f2, i4, d4, i8, i8, i8, 48, 1.0)
+
+
 def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_img: np.ndarray,
                  bf: float, scales: np.ndarray, max_dist: int = 64, min_depth: float = 0.1,
                  max_cands: int = 48, ratio: float = 0.8,
@@ -177,23 +235,12 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
     band = 2.0 * scales[left.octave]
     lo = np.searchsorted(ry, left.xy[:, 1] - band, "left")
     hi = np.searchsorted(ry, left.xy[:, 1] + band, "right")
-    k = np.arange(max_cands)
-    slot = lo[:, None] + k[None, :]
-    has = slot < np.minimum(hi, lo + max_cands)[:, None]
-    cand = order[np.minimum(slot, len(order) - 1)]
-    disp = left.xy[:, None, 0] - right.xy[cand, 0]
-    ok = has & (disp >= 0) & (disp < max_disp) & \
-        (np.abs(right.octave[cand] - left.octave[:, None]) <= 1)
-    dist = np.full(ok.shape, 999, np.int32)
-    qi, ci = np.nonzero(ok)  # only plausible pairs: same band, disparity range, octave
-    dist[qi, ci] = hamming(left.desc[qi], right.desc[cand[qi, ci]])
-    j = dist.argmin(1)
-    best = cand[np.arange(n), j]
-    d_best = dist[np.arange(n), j]
+    best, d_best, second = _row_candidates(
+        left.xy, left.octave, np.ascontiguousarray(left.desc).view(np.uint64), right.xy,
+        right.octave, np.ascontiguousarray(right.desc).view(np.uint64), order, lo, hi,
+        max_cands, max_disp)
     # ambiguity (repeated texture along the row): the best match must be clearly better than
     # any candidate elsewhere on the row (the same corner at another pyramid level is no rival)
-    far = np.abs(right.xy[cand, 0] - right.xy[best, 0][:, None]) > 3.0
-    second = np.where(far, dist, 999).min(1)
     good = np.flatnonzero((d_best <= max_dist) & (d_best < ratio * second))
     if good.size == 0:
         return ur, depth

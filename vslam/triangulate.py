@@ -15,7 +15,9 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numba import njit
 
+from .features import popcount64
 from .geometry import inv_pose
 from .optimize import CHI2_MONO, CHI2_STEREO, _hat, reprojection_chi2
 
@@ -27,8 +29,46 @@ class TriangulationParams:
     ratio: float = 0.8  # best < ratio · second best on the epipolar band
     min_parallax_deg: float = 1.0  # two-view rays at least this far apart (ORB-SLAM: ~1.15)
     max_octave_gap: int = 2
-    candidates: int = 8  # nearest descriptors per feature searched for one on the epipolar band
     stereo_fallback: bool = True  # too little two-view parallax: a feature's stereo depth
+
+
+@njit(cache=True, nogil=True)
+def _band_search(lines, band_sq, x2, oct1, oct2, max_gap, d1, d2):
+    """For each row i of ``lines`` (a normalised epipolar line a·x + b·y + c = 0 in image 2),
+    the nearest descriptor among the image-2 features within its band (squared distance to
+    the line under ``band_sq``) and pyramid-level gap: (best, second best, index of best)."""
+    n1, n2 = lines.shape[0], x2.shape[0]
+    best = np.full(n1, 1 << 20, np.int32)
+    second = np.full(n1, 1 << 20, np.int32)
+    arg = np.full(n1, -1, np.int64)
+    xs, ys = x2[:, 0].copy(), x2[:, 1].copy()
+    bs = band_sq
+    near = np.empty(n2, np.bool_)
+    for i in range(n1):
+        a, b, c = lines[i, 0], lines[i, 1], lines[i, 2]
+        for j in range(n2):  # the band test first, in a loop the compiler vectorises
+            e = a * xs[j] + b * ys[j] + c
+            near[j] = e * e < bs[j]
+        o = oct1[i]
+        b1, b2, j1 = 1 << 20, 1 << 20, -1
+        for j in range(n2):
+            if not near[j] or abs(oct2[j] - o) > max_gap:
+                continue
+            h = 0
+            for w in range(4):
+                h += popcount64(d1[i, w] ^ d2[j, w])
+            if h < b1:
+                b2, b1, j1 = b1, h, j
+            elif h < b2:
+                b2 = h
+        best[i], second[i], arg[i] = b1, b2, j1
+    return best, second, arg
+
+
+def warm_up() -> None:
+    """Load (or compile) :func:`triangulate_pair`'s numba kernel now (see features.warm_up)."""
+    z, i8, d4 = np.zeros, np.zeros(0, np.int64), np.zeros((0, 4), np.uint64)
+    _band_search(z((0, 3)), z(0), z((0, 2)), i8, i8, 2, d4, d4)
 
 
 def triangulate_pair(kf1, kf2, cam, scales: np.ndarray, free1: np.ndarray, free2: np.ndarray,
@@ -55,22 +95,15 @@ def triangulate_pair(kf1, kf2, cam, scales: np.ndarray, free1: np.ndarray, free2
     h2 = np.c_[x2, np.ones(len(x2))]
     lines = h1 @ F.T  # epipolar line in image 2 of each x1
     lines /= np.linalg.norm(lines[:, :2], axis=1, keepdims=True) + 1e-12
-    # each feature's nearest descriptors in kf2 (in C), then the epipolar band and pyramid
-    # level among them: the best and second best on the band
-    k = min(p.candidates, len(free2))
-    hd, nb = cv2.batchDistance(kf1.desc[free1], kf2.desc[free2], cv2.CV_32S,
-                               normType=cv2.NORM_HAMMING, K=k)
-    nb = np.maximum(nb, 0)
-    epi = np.abs(np.einsum("ij,ikj->ik", lines, h2[nb]))
+    # for each feature, every feature of kf2 on its epipolar band (95 %, at kf2's pyramid
+    # level) and near its level: the nearest descriptor there and the second nearest
     sig = scales[kf2.octave[free2]].astype(np.float64)
-    valid = epi < np.sqrt(3.84) * sig[nb]
-    valid &= np.abs(kf1.octave[free1][:, None] - kf2.octave[free2][nb]) <= p.max_octave_gap
-    hd = np.where(valid, hd, 1 << 20)
-    order = np.argsort(hd, axis=1, kind="stable")
+    best, second, j = _band_search(
+        lines, 3.84 * sig ** 2, x2, kf1.octave[free1].astype(np.int64),
+        kf2.octave[free2].astype(np.int64), p.max_octave_gap,
+        np.ascontiguousarray(kf1.desc[free1]).view(np.uint64),
+        np.ascontiguousarray(kf2.desc[free2]).view(np.uint64))
     rows = np.arange(len(free1))
-    best = hd[rows, order[:, 0]]
-    second = hd[rows, order[:, 1]] if k > 1 else np.full(len(rows), 1 << 20)
-    j = nb[rows, order[:, 0]]
     keep = (best <= p.max_hamming) & (best < p.ratio * second)
     a, b, best = rows[keep], j[keep], best[keep]
     # one partner per feature of kf2: the closest descriptor
