@@ -7,13 +7,17 @@ through ../shared/peers/run_orbslam3_kitti.py on the very same frames. Ours runs
 `vslam map` does by default (loop closing on, like ORB-SLAM3's full system) and as odometry
 (loop closing off). All trajectories are
 scored with vslam.metrics: ATE (SE3 alignment) and the KITTI devkit t_err / r_err over the
-given segment lengths. Speed is whole-run wall time per frame for us and ORB-SLAM3's per-frame
-``vo_ms`` (its tracking call; its mapping threads run beside it) — quoted as a ratio.
+given segment lengths. Speed is whole-run wall time per frame for us (loading, tracking, the
+final global BA and refits) against ORB-SLAM3's median per-frame ``vo_ms`` (its tracking call;
+its mapping threads run beside it) — quoted as a ratio; also against ORB-SLAM3's frame loop
+(mean image reading + tracking call per frame; its shutdown not counted), and both systems'
+median and mean tracking calls.
 """
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import resource
 import subprocess
 import sys
@@ -69,12 +73,15 @@ def run_ours(seq_dir: Path, lengths, loops: bool, max_frames=None):
         s = run_map(seq, Path(tmp) / "out", TrackerParams(loop_closing=loops),
                     max_frames=max_frames, progress=False)
         est = read_tum(Path(tmp) / "out" / "trajectory.tum")
+        frames = json.loads((Path(tmp) / "out" / "stats.json").read_text())["frames"]
     gt = seq.ground_truth()
     res = score(est, gt, lengths)
     n1 = lap1_frames(seq_dir)
     if n1:
         res["lap1"] = score(est, gt, lengths, n1)
-    res.update(ms_per_frame=s["ms_per_frame"], lost=s["lost_frames"], keyframes=s["keyframes"],
+    track = np.array([f["time_s"] for f in frames]) * 1000
+    res.update(ms_per_frame=s["ms_per_frame"], track_ms_median=float(np.median(track)),
+               track_ms_mean=float(track.mean()), lost=s["lost_frames"], keyframes=s["keyframes"],
                frames=s["frames"], peak_rss_mb=s["peak_rss_mb"],
                helper_peak_rss_mb=s.get("helper_peak_rss_mb"),
                rss_growth_mb_per_1000_frames=max(s["peak_rss_mb"] - rss_before, 0.0) * 1000
@@ -94,12 +101,18 @@ def run_orb3(seq_dir: Path, py: str, vocab: str, lengths):
         wall = time.perf_counter() - t0
         est = read_kitti(out, timestamps=seq.timestamps[:sum(1 for _ in open(out))])
         with open(times) as f:
-            vo = [float(r["vo_ms"]) for r in csv.DictReader(f)]
+            rows = list(csv.DictReader(f))
+        vo = np.array([float(r["vo_ms"]) for r in rows])
+        io = np.array([float(r["io_ms"]) for r in rows])
     res = score(est, seq.ground_truth(), lengths)
     n1 = lap1_frames(seq_dir)
     if n1:
         res["lap1"] = score(est, seq.ground_truth(), lengths, n1)
-    res.update(ms_per_frame=float(np.median(vo)), wall_s=wall, frames=len(vo))
+    # ms_per_frame: the median tracking call (the figure the ratio is quoted against);
+    # loop_ms_per_frame: its frame loop's wall time per frame (image reading + tracking calls;
+    # shutdown and the vocabulary load not counted), the closest to our whole-run figure
+    res.update(ms_per_frame=float(np.median(vo)), track_ms_mean=float(vo.mean()),
+               loop_ms_per_frame=float((vo + io).mean()), wall_s=wall, frames=len(vo))
     return res
 
 
@@ -133,6 +146,8 @@ def main(argv=None) -> int:
                 for name in ours:
                     row[f"speed_ratio_{name}_over_orb3"] = (
                         row[name]["ms_per_frame"] / row["orbslam3"]["ms_per_frame"])
+                    row[f"speed_ratio_{name}_over_orb3_loop"] = (
+                        row[name]["ms_per_frame"] / row["orbslam3"]["loop_ms_per_frame"])
             except (subprocess.SubprocessError, OSError) as e:
                 row["orbslam3"] = dict(error=str(e)[:300])
         rows.append(row)
@@ -162,9 +177,19 @@ def main(argv=None) -> int:
                       + (f" (+ helper process {helper:.0f} MB)" if helper else "")
                       + f", growth {m['rss_growth_mb_per_1000_frames']:.0f} MB per 1000 frames")
         for name in SYSTEMS:
+            m = r.get(name) or {}
+            if "track_ms_median" in m or "loop_ms_per_frame" in m:
+                print(f"{'':<32} per frame {name}: tracking call median "
+                      f"{m.get('track_ms_median', m['ms_per_frame']):.1f} / mean "
+                      f"{m['track_ms_mean']:.1f} ms"
+                      + (f", frame loop {m['loop_ms_per_frame']:.1f} ms"
+                         if "loop_ms_per_frame" in m else ""))
+        for name in SYSTEMS:
             if f"speed_ratio_{name}_over_orb3" in r:
                 print(f"{'':<32} ratio {name}/ORB-SLAM3 per frame: "
-                      f"{r[f'speed_ratio_{name}_over_orb3']:.2f}")
+                      f"{r[f'speed_ratio_{name}_over_orb3']:.2f} (our whole run against its "
+                      f"median tracking call), "
+                      f"{r[f'speed_ratio_{name}_over_orb3_loop']:.2f} (against its frame loop)")
     write_json(Path(args.out) / "bench_vslam.json", dict(benchmark="bench_vslam", lengths=lengths,
                                                          results=rows))
     print(f"wrote {Path(args.out) / 'bench_vslam.json'}")

@@ -27,7 +27,9 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
     if not seq.has_right or not seq.camera.is_stereo:
         raise SequenceError(f"{seq.path}: vslam map needs a stereo sequence (left and right "
                             f"images and a baseline)")
-    tracker = Tracker(seq.camera, params)
+    t_setup = time.perf_counter()
+    tracker = Tracker(seq.camera, params)  # (its helper process and compiled kernels)
+    startup = time.perf_counter() - t_setup
     n = len(seq) if max_frames is None else min(len(seq), max_frames)
     rows, refs = [], []
     bar = None
@@ -50,7 +52,6 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
             bar.update(1)
             bar.set_postfix(state=info["state"], kf=len(kfs), pts=int(tracker.map.alive.sum()))
     tracker.finish()
-    wall = time.perf_counter() - t_start
     if bar is not None:
         bar.close()
     kfs = tracker.map.keyframes
@@ -74,6 +75,7 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
                     n_refit += 1
             poses.append(last)
         stamps.append(rows[i]["timestamp"])
+    wall = time.perf_counter() - t_start  # the whole run: tracking, final BA, refits
     poses = np.stack(poses)
     stamps = np.array(stamps)
     lost = np.array(lost)
@@ -99,7 +101,8 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
                    loop_max_block_s=tracker.loop.max_block_s if tracker.loop else None,
                    loop_max_detect_s=tracker.loop.max_detect_s if tracker.loop else None,
                    loop_max_correct_s=tracker.loop.max_correct_s if tracker.loop else None,
-                   lost_frames=int(lost.sum()), resets=tracker.resets, wall_s=wall,
+                   lost_frames=int(lost.sum()), resets=tracker.resets, startup_s=startup,
+                   wall_s=wall,
                    ms_per_frame=1000 * wall / max(n, 1),
                    peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                    # the helper processes' (GTSAM solves), once they have exited: the largest
