@@ -273,7 +273,8 @@ def _keep_observations(prob: BAProblem, keep: np.ndarray) -> BAProblem:
 def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
              iterations: int = 8, pose_prior: tuple | None = None,
              relative_tol: float = 1e-5, lambda_min: float = 0.0,
-             ordering: str = "points_first") -> BAResult | None:
+             ordering: str = "points_first", diagonal_damping: bool = False,
+             lambda_initial: float = 1e-5) -> BAResult | None:
     """GTSAM Levenberg–Marquardt on stereo (and mono) reprojection factors under a Huber kernel;
     afterwards observations with chi² over the 95 % threshold are reported as outliers.
     ``pose_prior`` (degrees, metres, max turn degrees): a solve that turns a free keyframe by
@@ -282,6 +283,8 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
     ``lambda_min``: the smallest damping LM may use (0 = GTSAM's default).
     ``ordering``: "points_first" (points eliminated first, then poses: the Schur complement)
     or a GTSAM ordering type ("METIS", "COLAMD").
+    ``diagonal_damping``: LM damps with λ·diag(JᵀJ) (Marquardt's scaling) instead of λ·I;
+    ``lambda_initial``: its first λ (GTSAM's default 1e-5).
     Touches nothing but ``prob`` (GTSAM holds the GIL while it optimises: in a thread it
     runs no faster, see :mod:`vslam.worker`)."""
     import gtsam
@@ -336,6 +339,8 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
     params.setRelativeErrorTol(relative_tol)
     if lambda_min > 0:
         params.setlambdaLowerBound(lambda_min)
+    params.setDiagonalDamping(diagonal_damping)
+    params.setlambdaInitial(lambda_initial)
     if ordering == "points_first":  # the Schur complement: points, then poses
         order = gtsam.Ordering()
         for p in prob.points.tolist():

@@ -122,6 +122,8 @@ class TrackerParams:
     loop_closing: bool = True
     refit_frames: bool = True  # after the run, every frame's pose refitted to the final map
     global_ba_iterations: int = 10  # after a run that closed loops: global BA (0 = none)
+    global_ba_relative_tol: float = 1e-3  # a round stops when an iteration gains less than
+    # this fraction of the error
     global_ba_rounds: int = 3  # global BA again after its outliers are removed (the
     # observations left out as gross outliers are looked at again too). Corridor 3 laps,
     # keyframe ATE after round 1 / 2 / 3: 0.0254 / 0.0208 / 0.0194 m (10, 8, 5 iterations);
@@ -702,8 +704,13 @@ class Tracker:
         n_obs = int(prob.kf.size)
         max_depth = self.p.global_ba_max_depth_baselines * self.cam.baseline
         prob = drop_gross_outliers(prob, self.cam, self.inv_sigma2, max_depth=max_depth)
+        # Marquardt's scaled damping: with λ·I, LM rejected step after step on corridor 3 laps
+        # (λ up to 1e3-1e4; 2 iterations, 97 s, error 6.8e5 -> 4.6e5); scaled, every
+        # iteration's first or second try is taken (3 iterations, 38 s, -> 2.4e5)
         res = solve_ba(prob, self.cam, self.inv_sigma2, self.p.global_ba_iterations,
-                       ordering="METIS")  # a long chain of poses: sparse, unlike a window
+                       relative_tol=self.p.global_ba_relative_tol,
+                       ordering="METIS",  # a long chain of poses: sparse, unlike a window
+                       diagonal_damping=True, lambda_initial=1e-3)
         if res is None or prob.iterations == 0:  # no step taken: leave the map as it is
             return dict(done=False, reason="no Levenberg-Marquardt step",
                         seconds=time.perf_counter() - t0)
