@@ -28,6 +28,10 @@ class TriangulationParams:
     max_hamming: int = 50  # ORB-SLAM's TH_LOW
     ratio: float = 0.8  # best < ratio · second best on the epipolar band
     min_parallax_deg: float = 1.0  # two-view rays at least this far apart (ORB-SLAM: ~1.15)
+    min_parallax_px: float = 8.0  # ... and at least this many pixels at the focal length
+    # (1° is 4.4 px at 320×240, 8.7 at 640×480, 12 on KITTI: only small images are held to
+    # more than 1°). Two laps at 320×240: 1° let a corner of low texture with a close plant
+    # turn lap 1 by 3° over 50 frames (a loop to it measured 5.2° off); 1.8°: 1.2°
     max_octave_gap: int = 2
     stereo_fallback: bool = True  # too little two-view parallax: a feature's stereo depth
 
@@ -127,7 +131,8 @@ def triangulate_pair(kf1, kf2, cam, scales: np.ndarray, free1: np.ndarray, free2
     cos_st1 = np.where(d1 > 0, np.cos(2 * np.arctan2(cam.baseline / 2, np.maximum(d1, 1e-9))), 2.0)
     cos_st2 = np.where(d2 > 0, np.cos(2 * np.arctan2(cam.baseline / 2, np.maximum(d2, 1e-9))), 2.0)
     cos_st = np.minimum(cos_st1, cos_st2)
-    tri = ok & (cos_rays < cos_st) & (cos_rays > 0) & (cos_rays < np.cos(np.radians(p.min_parallax_deg)))
+    min_parallax = max(np.radians(p.min_parallax_deg), p.min_parallax_px / cam.fx)
+    tri = ok & (cos_rays < cos_st) & (cos_rays > 0) & (cos_rays < np.cos(min_parallax))
     use1 = ~tri & (d1 > 0) & (cos_st1 < cos_st2) & p.stereo_fallback
     use2 = ~tri & ~use1 & (d2 > 0) & p.stereo_fallback
     if use1.any():
