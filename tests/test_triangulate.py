@@ -80,3 +80,30 @@ def test_parallax_threshold():
     n3 = len(triangulate_pair(kf1, kf2, cam, SCALES, idx, idx,
                               TriangulationParams(min_parallax_deg=3.0))[0])
     assert 0 < n3 < n1
+
+
+def test_band_search_matches_brute_force():
+    """The numba epipolar-band search finds, for each line, the same nearest and second
+    nearest descriptor among the in-band, near-level features as a numpy brute force."""
+    from vslam.features import hamming
+    from vslam.triangulate import _band_search
+    rng = np.random.default_rng(4)
+    n1, n2 = 150, 220
+    ang = rng.uniform(0, np.pi, n1)
+    lines = np.c_[np.cos(ang), np.sin(ang), -rng.uniform(100, 400, n1)]
+    x2 = rng.uniform(0, 640, (n2, 2))
+    band_sq = rng.uniform(1, 400, n2)
+    o1, o2 = rng.integers(0, 8, n1), rng.integers(0, 8, n2)
+    d1 = rng.integers(0, 256, (n1, 32), dtype=np.uint8)
+    d2 = rng.integers(0, 256, (n2, 32), dtype=np.uint8)
+    d2[:40] = d1[:40] ^ (rng.random((40, 32)) < 0.05).astype(np.uint8)  # some near twins
+    best, second, arg = _band_search(lines, band_sq, x2, o1, o2, 2, d1.view(np.uint64),
+                                     d2.view(np.uint64))
+    e = lines[:, :2] @ x2.T + lines[:, 2:]
+    ok = (e ** 2 < band_sq) & (np.abs(o1[:, None] - o2) <= 2)
+    H = np.where(ok, hamming(d1[:, None], d2[None]), 1 << 20)
+    srt = np.sort(H, axis=1)
+    assert ok.any(1).sum() > 100
+    assert (best == srt[:, 0]).all() and (second == srt[:, 1]).all()
+    has = best < 1 << 20
+    assert (H[np.flatnonzero(has), arg[has]] == best[has]).all() and (arg[~has] == -1).all()

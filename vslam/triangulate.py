@@ -30,8 +30,9 @@ class TriangulationParams:
     min_parallax_deg: float = 1.0  # two-view rays at least this far apart (ORB-SLAM: ~1.15)
     min_parallax_px: float = 8.0  # ... and at least this many pixels at the focal length
     # (1° is 4.4 px at 320×240, 8.7 at 640×480, 12 on KITTI: only small images are held to
-    # more than 1°). Two laps at 320×240: 1° let a corner of low texture with a close plant
-    # turn lap 1 by 3° over 50 frames (a loop to it measured 5.2° off); 1.8°: 1.2°
+    # more than 1°). Two laps at 320×240: with 1° a corner of low texture and a close plant
+    # turned lap 1 by 3.1° over its first 100 frames (a loop into it measured 5.2° off the
+    # truth); with 8 px (1.8° there) by 0.6°
     max_octave_gap: int = 2
     stereo_fallback: bool = True  # too little two-view parallax: a feature's stereo depth
 
@@ -46,13 +47,12 @@ def _band_search(lines, band_sq, x2, oct1, oct2, max_gap, d1, d2):
     second = np.full(n1, 1 << 20, np.int32)
     arg = np.full(n1, -1, np.int64)
     xs, ys = x2[:, 0].copy(), x2[:, 1].copy()
-    bs = band_sq
     near = np.empty(n2, np.bool_)
     for i in range(n1):
         a, b, c = lines[i, 0], lines[i, 1], lines[i, 2]
         for j in range(n2):  # the band test first, in a loop the compiler vectorises
             e = a * xs[j] + b * ys[j] + c
-            near[j] = e * e < bs[j]
+            near[j] = e * e < band_sq[j]
         o = oct1[i]
         b1, b2, j1 = 1 << 20, 1 << 20, -1
         for j in range(n2):
