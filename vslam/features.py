@@ -109,6 +109,15 @@ def popcount64(x):
 
 
 @njit(cache=True, nogil=True)
+def hamming256(a, i, b, j):
+    """Hamming distance between descriptor rows a[i] and b[j] (numba; 4 uint64 words each)."""
+    h = 0
+    for w in range(4):
+        h += popcount64(a[i, w] ^ b[j, w])
+    return h
+
+
+@njit(cache=True, nogil=True)
 def _row_candidates(lxy, loct, ldesc, rxy, roct, rdesc, order, lo, hi, max_cands, max_disp):
     """Stereo matching's search along the row: for each left feature, the right features
     ``order[lo:hi]`` (at most ``max_cands``; those sorted by y inside its band) with a
@@ -130,9 +139,7 @@ def _row_candidates(lxy, loct, ldesc, rxy, roct, rdesc, order, lo, hi, max_cands
             d = lxy[i, 0] - rxy[c, 0]
             dist[s] = 999
             if d >= 0 and d < md and abs(roct[c] - loct[i]) <= 1:
-                h = 0
-                for w in range(4):
-                    h += popcount64(ldesc[i, w] ^ rdesc[c, w])
+                h = hamming256(ldesc, i, rdesc, c)
                 dist[s] = h
                 if h < b:
                     b, bj = h, c

@@ -318,8 +318,8 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
     mono = np.flatnonzero(~stereo)
     # monocular factors in one batch per (keyframe, pyramid level)
     group = prob.kf[mono] * len(inv_sigma2_levels) + prob.level[mono]
-    mono = mono[np.argsort(group, kind="stable")]
-    group = np.sort(group, kind="stable")
+    by_group = np.argsort(group, kind="stable")
+    mono, group = mono[by_group], group[by_group]
     cuts = np.r_[0, np.flatnonzero(np.diff(group)) + 1, mono.size]
     pid_f = prob.pid.astype(np.float64)
     for a, b in zip(cuts[:-1], cuts[1:]):

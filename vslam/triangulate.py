@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from .features import popcount64
+from .features import hamming256
 from .geometry import inv_pose
 from .optimize import CHI2_MONO, CHI2_STEREO, _hat, reprojection_chi2
 
@@ -58,9 +58,7 @@ def _band_search(lines, band_sq, x2, oct1, oct2, max_gap, d1, d2):
         for j in range(n2):
             if not near[j] or abs(oct2[j] - o) > max_gap:
                 continue
-            h = 0
-            for w in range(4):
-                h += popcount64(d1[i, w] ^ d2[j, w])
+            h = hamming256(d1, i, d2, j)
             if h < b1:
                 b2, b1, j1 = b1, h, j
             elif h < b2:
