@@ -29,6 +29,34 @@ def test_place_index_prefers_the_same_place():
     assert (voc.words(again) == idx.voc.words(again)).all()
 
 
+def test_vocabulary_kernels_match_numpy():
+    """The numba k-majority step and tree descent give what numpy's unpack/argmin/majority
+    and a per-level argmin give (first of equal distances in both)."""
+    from vslam.features import hamming
+    from vslam.place import Vocabulary, _k_majority
+    rng = np.random.default_rng(2)
+    base = rng.integers(0, 256, (12, 32), dtype=np.uint8)
+    d = base[rng.integers(0, 12, 900)] ^ (rng.random((900, 32)) < 0.15).astype(np.uint8)
+    d[::7] = d[3]  # exact duplicates: ties in the assignment
+    seeds = d[rng.choice(900, 8, replace=False)]
+    C = seeds.copy()
+    bits = np.unpackbits(d, axis=1).astype(int)
+    for _ in range(3):
+        a = hamming(d[:, None], C[None]).argmin(1)
+        count = np.bincount(a, minlength=8)
+        ones = np.stack([bits[a == c].sum(0) for c in range(8)])
+        C = np.where(count[:, None] > 0, np.packbits(2 * ones > count[:, None], axis=1), C)
+    C_nb, a_nb = _k_majority(d, seeds, 3)
+    assert (C_nb == C).all() and (a_nb == hamming(d[:, None], C[None]).argmin(1)).all()
+    voc = Vocabulary.train(d, k=6, levels=3)
+    node = np.zeros(len(d), int)
+    for _ in range(voc.levels + 1):
+        ch = voc.children[node]
+        dist = np.where(ch >= 0, hamming(d[:, None], voc.centres[np.maximum(ch, 0)]), 1 << 20)
+        node = np.where((ch >= 0).any(1), ch[np.arange(len(d)), dist.argmin(1)], node)
+    assert (voc.words(d) == voc.word_of[node]).all() and voc.n_words > 36
+
+
 def _gt_error(seq, loop):
     G = seq.ground_truth().poses
     T_gt = inv_pose(G[loop["match_frame"]]) @ G[loop["query_frame"]]

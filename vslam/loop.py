@@ -38,7 +38,7 @@ import numpy as np
 from .features import Features
 from .geometry import inv_pose, rigid, rotation_angle
 from .optimize import optimize_pose
-from .place import PlaceIndex
+from .place import PlaceIndex, warm_up
 from .tracking import pnp_from_descriptors
 from .worker import SolverProcess
 
@@ -153,6 +153,7 @@ class LoopCloser:
         self.p = params or LoopParams()
         self._pool = ThreadPoolExecutor(1) if background else None
         self.index = PlaceIndex(pool=self._pool)  # vocabulary (re)training in the background
+        warm_up()  # its numba kernels loaded now, not at the first training
         # pose graphs: in a helper process (GTSAM holds the GIL while it solves)
         self._solver = SolverProcess() if background and self.p.apply_after_frames > 0 else None
         self._verify_pool = ThreadPoolExecutor(1) if background else None  # verification

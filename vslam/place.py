@@ -10,8 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 
-from .features import hamming
+from .features import hamming256
 
 @dataclass
 class Vocabulary:
@@ -41,18 +42,8 @@ class Vocabulary:
                 continue
             d = desc[idx]
             # seeds: distinct random descriptors, then k-majority iterations
-            c = d[rng.choice(len(d), k, replace=False)]
-            C = c
-            bits = np.unpackbits(d, axis=1).astype(np.float32)  # (n, 256)
-            for _ in range(iters):
-                a = hamming(d[:, None, :], C[None]).argmin(1)
-                onehot = np.zeros((len(d), len(C)), np.float32)
-                onehot[np.arange(len(d)), a] = 1.0
-                count = onehot.sum(0)
-                sums = onehot.T @ bits  # set bits per cluster
-                newC = np.packbits(sums * 2 > count[:, None], axis=1)
-                C = np.where(count[:, None] > 0, newC, C)  # k-majority; empty clusters stay
-            a = hamming(d[:, None, :], C[None]).argmin(1)
+            C, a = _k_majority(np.ascontiguousarray(d), d[rng.choice(len(d), k, replace=False)],
+                               iters)
             for j in range(len(C)):
                 child = len(centres)
                 centres.append(C[j])
@@ -68,19 +59,11 @@ class Vocabulary:
         return Vocabulary(k, levels, np.stack(centres), children, word_of)
 
     def words(self, desc: np.ndarray) -> np.ndarray:
-        """Word id of each descriptor (vectorised descent of the tree)."""
-        node = np.zeros(len(desc), np.int64)
-        for _ in range(self.levels + 1):
-            ch = self.children[node]  # (n, k)
-            inner = (ch >= 0).any(1)
-            if not inner.any():
-                break
-            c = np.where(ch >= 0, ch, 0)
-            d = hamming(desc[:, None, :], self.centres[c])
-            d = np.where(ch >= 0, d, 1 << 20)
-            best = c[np.arange(len(desc)), d.argmin(1)]
-            node = np.where(inner, best, node)
-        return self.word_of[node]
+        """Word id of each descriptor (the tree descended, numba)."""
+        if len(desc) == 0:
+            return np.zeros(0, np.int32)
+        return _descend(_words64(np.ascontiguousarray(desc)), _words64(self.centres),
+                        self.children, self.word_of, self.levels)
 
     def to_arrays(self, prefix: str = "voc_") -> dict:
         return {prefix + "centres": self.centres, prefix + "children": self.children,
@@ -92,6 +75,90 @@ class Vocabulary:
         k, levels = (int(x) for x in a[prefix + "shape"])
         return Vocabulary(k, levels, a[prefix + "centres"], a[prefix + "children"],
                           a[prefix + "word_of"])
+
+
+@njit(cache=True, nogil=True)
+def _words64(d8):
+    """Descriptor rows (n×32 uint8) as n×4 uint64 words, for :func:`hamming256`."""
+    out = np.zeros((d8.shape[0], 4), np.uint64)
+    for i in range(d8.shape[0]):
+        for b in range(32):
+            out[i, b >> 3] |= np.uint64(d8[i, b]) << np.uint64(8 * (b & 7))
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _assign(d, C64):
+    """Index of the nearest centre (Hamming; the first of equals) of each descriptor."""
+    a = np.empty(d.shape[0], np.int64)
+    for i in range(d.shape[0]):
+        best, arg = 1 << 20, 0
+        for c in range(C64.shape[0]):
+            h = hamming256(d, i, C64, c)
+            if h < best:
+                best, arg = h, c
+        a[i] = arg
+    return a
+
+
+@njit(cache=True, nogil=True)
+def _k_majority(bytes_, seeds, iters):
+    """k-majority clustering of descriptors (n×32 uint8) from the centres ``seeds`` (k×32
+    uint8): each centre bit is the majority of its cluster's bits (a cluster left empty keeps
+    its centre). Returns (centres k×32 uint8, final assignment)."""
+    k = seeds.shape[0]
+    C = seeds.copy()
+    d = _words64(bytes_)
+    for _ in range(iters):
+        a = _assign(d, _words64(C))
+        count = np.zeros(k, np.int64)
+        ones = np.zeros((k, 256), np.int64)  # set bits per cluster, bit 7 of byte 0 first
+        for i in range(d.shape[0]):
+            c = a[i]
+            count[c] += 1
+            for b in range(32):
+                v = bytes_[i, b]
+                for t in range(8):
+                    ones[c, b * 8 + t] += (v >> (7 - t)) & 1
+        for c in range(k):
+            if count[c] == 0:
+                continue
+            for b in range(32):
+                v = 0
+                for t in range(8):
+                    if 2 * ones[c, b * 8 + t] > count[c]:
+                        v |= 1 << (7 - t)
+                C[c, b] = v
+    return C, _assign(d, _words64(C))
+
+
+@njit(cache=True, nogil=True)
+def _descend(d, centres, children, word_of, levels):
+    """Word of each descriptor: from the root, always to the nearest child centre (the first
+    of equals) until a leaf."""
+    out = np.empty(d.shape[0], np.int32)
+    for i in range(d.shape[0]):
+        node = 0
+        for _ in range(levels + 1):
+            best, nxt = 1 << 20, -1
+            for m in range(children.shape[1]):
+                c = children[node, m]
+                if c < 0:
+                    continue
+                h = hamming256(d, i, centres, c)
+                if h < best:
+                    best, nxt = h, c
+            if nxt < 0:
+                break
+            node = nxt
+        out[i] = word_of[node]
+    return out
+
+
+def warm_up() -> None:
+    """Load (or compile) the numba kernels now (see features.warm_up)."""
+    Vocabulary.train(np.zeros((40, 32), np.uint8) + np.arange(40, dtype=np.uint8)[:, None],
+                     k=4, levels=1, iters=1).words(np.zeros((1, 32), np.uint8))
 
 
 class PlaceIndex:

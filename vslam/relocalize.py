@@ -66,6 +66,9 @@ class Localizer:
                                                mapping_after_frames=0))  # (no helper: no BA)
         self.t.map = mp
         self.mp, self.place = mp, place
+        if place is not None:
+            from .place import warm_up
+            warm_up()  # (numba kernels loaded before the first frame)
         self.T_last = None
         self.velocity = np.eye(4)
         self.ref_kf = None
@@ -207,6 +210,7 @@ def run_relocalize(map_path, seq, out, mono: bool = False, allow_other_camera: b
     from .fileio import atomic_dir, write_json, write_text
     from .io.mapfile import load_map, unpack_map
     from .io.trajectory import Trajectory, format_kitti, format_tum
+    from .runtime import collector_paused
     md = load_map(map_path)
     from .camera import StereoCamera
     map_cam = StereoCamera.from_dict(md.header["camera"], str(map_path))
@@ -235,16 +239,17 @@ def run_relocalize(map_path, seq, out, mono: bool = False, allow_other_camera: b
     rows, poses, stamps = [], [], []
     t_start = time.perf_counter()
     # the right image is read only for the frames that relocalize (or all, stereo_tracking)
-    for f in seq.prefetch(order, depth=False, right=False):
-        r = loc.localize(f.left_gray, None if mono else (lambda i=f.index: seq.right_gray(i)))
-        rows.append(dict(frame=f.index, timestamp=f.timestamp, state=r["state"],
-                         inliers=r["inliers"], time_ms=1000 * r["time_s"]))
-        if r["pose"] is not None:
-            poses.append(r["pose"])
-            stamps.append(f.timestamp)
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(state=r["state"], inl=r["inliers"])
+    with collector_paused():  # (see vslam.runtime)
+        for f in seq.prefetch(order, depth=False, right=False):
+            r = loc.localize(f.left_gray, None if mono else (lambda i=f.index: seq.right_gray(i)))
+            rows.append(dict(frame=f.index, timestamp=f.timestamp, state=r["state"],
+                             inliers=r["inliers"], time_ms=1000 * r["time_s"]))
+            if r["pose"] is not None:
+                poses.append(r["pose"])
+                stamps.append(f.timestamp)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(state=r["state"], inl=r["inliers"])
     wall = time.perf_counter() - t_start
     if bar is not None:
         bar.close()

@@ -12,7 +12,9 @@ from .fileio import atomic_dir, atomic_path, write_json, write_text
 from .geometry import inv_pose
 from .io.trajectory import Trajectory, format_kitti, format_tum
 from .io.mapfile import save_map
+from .runtime import collector_paused
 from .tracking import Tracker, TrackerParams
+
 
 def write_ply(path: Path, xyz: np.ndarray) -> None:
     import open3d as o3d
@@ -30,6 +32,11 @@ def run_map(seq, out, params: TrackerParams | None = None, max_frames: int | Non
     t_setup = time.perf_counter()
     tracker = Tracker(seq.camera, params)  # (its helper process and compiled kernels)
     startup = time.perf_counter() - t_setup
+    with collector_paused():  # (everything imported and loaded by now)
+        return _run(seq, tracker, startup, out, max_frames, force, progress)
+
+
+def _run(seq, tracker, startup, out, max_frames, force, progress) -> dict:
     n = len(seq) if max_frames is None else min(len(seq), max_frames)
     rows, refs = [], []
     bar = None

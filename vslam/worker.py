@@ -119,6 +119,10 @@ def main() -> None:
     for name in TASKS:
         task_function(name)
     import gtsam  # noqa: F401
+    import gc
+    from .runtime import LOOP_THRESHOLDS
+    gc.freeze()  # what is loaded stays out of collections (see vslam.runtime)
+    gc.set_threshold(*LOOP_THRESHOLDS)
     while True:
         try:
             req = _read(inp)
