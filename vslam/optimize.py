@@ -1,4 +1,4 @@
-"""Every optimiser call in one place: pose-only Gauss–Newton (numpy) and local bundle
+"""Every optimiser call in one place: pose-only Gauss–Newton (numba) and local bundle
 adjustment with GTSAM stereo factors. The rest of the code speaks numpy."""
 from __future__ import annotations
 
@@ -6,12 +6,12 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from .geometry import inv_pose, rigid, rotation_angle
 
 CHI2_STEREO = 7.815  # 95 % of chi² with 3 degrees of freedom
 CHI2_MONO = 5.991  # 2 degrees of freedom
-_DAMP6 = 1e-9 * np.eye(6)
 
 
 def _hat(v):
@@ -61,72 +61,170 @@ def reprojection_chi2(T_cw, pts_w, uv, ur, inv_sigma2, cam):
 
 def optimize_pose(T_wc: np.ndarray, pts_w: np.ndarray, uv: np.ndarray, ur: np.ndarray,
                   inv_sigma2: np.ndarray, cam, rounds: int = 4, iters: int = 10):
-    """Robust (Huber) Gauss–Newton on the camera pose with ORB-SLAM's outlier rounds.
-    Returns (T_wc, inlier mask)."""
-    T_cw = inv_pose(rigid(T_wc))
+    """Robust (Huber) Gauss–Newton on the camera pose with ORB-SLAM's outlier rounds: after
+    each round the observations over the 95 % chi² bound are left out of the next (and
+    taken back if they fit again). Returns (T_wc, inlier mask)."""
     n = len(pts_w)
-    inlier = np.ones(n, bool)
     if n < 3:
         return T_wc, np.zeros(n, bool)
-    st = ur >= 0
-    thr = np.where(st, CHI2_STEREO, CHI2_MONO)
-    has_r = cam.bf is not None
-    fx, fy, cx, cy = cam.fx, cam.fy, cam.cx, cam.cy
-    bf = cam.bf if has_r else 0.0
-    for r in range(rounds):
-        m = inlier
-        Pw, w = pts_w[m], inv_sigma2[m]
-        ou, ov = uv[m, 0], uv[m, 1]
-        smask = st[m] if has_r else np.zeros(len(Pw), bool)
-        obs_r = np.where(smask, ur[m], 0.0)
-        delta2 = thr[m]
-        k = len(Pw)
-        rows3 = has_r and bool(smask.any())  # no right-image row when nothing is stereo
-        A = np.empty((3 if rows3 else 2, k, 6))
+    uv = np.asarray(uv, np.float64)
+    T_cw, inlier = _pose_gauss_newton(
+        inv_pose(rigid(T_wc)), np.ascontiguousarray(pts_w, np.float64),
+        np.ascontiguousarray(uv[:, 0]), np.ascontiguousarray(uv[:, 1]),
+        np.ascontiguousarray(ur, np.float64), np.ascontiguousarray(inv_sigma2, np.float64),
+        cam.fx, cam.fy, cam.cx, cam.cy, cam.bf if cam.bf is not None else -1.0,
+        rounds, iters)
+    return inv_pose(rigid(T_cw)), inlier
+
+
+def warm_up() -> None:
+    """Load (or compile) :func:`optimize_pose`'s numba kernel now (see features.warm_up)."""
+    z = np.zeros
+    _pose_gauss_newton(np.eye(4), z((0, 3)), z(0), z(0), z(0), z(0), 1.0, 1.0, 0.0, 0.0, 1.0,
+                       1, 1)
+
+
+@njit(cache=True, nogil=True)
+def _se3_exp_nb(xi):
+    """:func:`se3_exp` for numba."""
+    T = np.eye(4)
+    p0, p1, p2 = xi[3], xi[4], xi[5]
+    K = np.zeros((3, 3))
+    K[0, 1], K[0, 2], K[1, 0], K[1, 2], K[2, 0], K[2, 1] = -p2, p1, p2, -p0, -p1, p0
+    th = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    rho = xi[:3].copy()
+    if th < 1e-10:
+        T[:3, :3] += K
+        T[:3, 3] = rho + 0.5 * (K @ rho)
+        return T
+    a = math.sin(th) / th
+    b = (1.0 - math.cos(th)) / (th * th)
+    c = (1.0 - a) / (th * th)
+    K2 = K @ K
+    T[:3, :3] += a * K + b * K2
+    T[:3, 3] = rho + (b * K + c * K2) @ rho
+    return T
+
+
+@njit(cache=True, nogil=True)
+def _solve_spd6(H, g):
+    """x with H x = g for a symmetric positive definite 6×6 H (Cholesky); None-like
+    (ok = False) when H is not positive definite."""
+    L = np.zeros((6, 6))
+    for i in range(6):
+        for j in range(i + 1):
+            acc = H[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            if i == j:
+                if acc <= 0.0:
+                    return np.zeros(6), False
+                L[i, i] = math.sqrt(acc)
+            else:
+                L[i, j] = acc / L[j, j]
+    y = np.zeros(6)
+    for i in range(6):
+        acc = g[i]
+        for k in range(i):
+            acc -= L[i, k] * y[k]
+        y[i] = acc / L[i, i]
+    x = np.zeros(6)
+    for i in range(5, -1, -1):
+        acc = y[i]
+        for k in range(i + 1, 6):
+            acc -= L[k, i] * x[k]
+        x[i] = acc / L[i, i]
+    return x, True
+
+
+@njit(cache=True, nogil=True)
+def _pose_gauss_newton(T_cw, Pw, ou, ov, ur, w, fx, fy, cx, cy, bf, rounds, iters):
+    """:func:`optimize_pose`'s rounds on camera-from-world ``T_cw``; ``bf`` < 0: no right
+    image. Observation i is stereo where ur[i] >= 0 (u, v, u_right), else (u, v)."""
+    n = Pw.shape[0]
+    has_r = bf >= 0.0
+    thr = np.empty(n)
+    for i in range(n):
+        thr[i] = CHI2_STEREO if ur[i] >= 0.0 else CHI2_MONO
+    inlier = np.ones(n, np.bool_)
+    T = T_cw.copy()
+    J = np.zeros((3, 6))
+    for _ in range(rounds):
+        m = inlier.copy()
         for _ in range(iters):
-            P = Pw @ T_cw[:3, :3].T + T_cw[:3, 3]
-            X, Y = P[:, 0], P[:, 1]
-            iz = 1.0 / np.maximum(P[:, 2], 1e-6)
-            xz, yz = X * iz, Y * iz
-            pu = fx * xz + cx
-            eu, ev = pu - ou, fy * yz + cy - ov
-            chi2 = eu * eu + ev * ev
-            if rows3:
-                er = np.where(smask, pu - bf * iz - obs_r, 0.0)
-                chi2 += er * er
-            chi2 *= w
-            hub = np.where(chi2 <= delta2, 1.0, np.sqrt(delta2 / np.maximum(chi2, 1e-12))) * w
-            sw = np.sqrt(hub)
-            # whitened Jacobian rows (u, v, u_right) of a left perturbation exp(ξ)·T_cw,
-            # ξ = (ρ, φ): d/dρ = dπ/dP, d/dφ = P × dπ/dP, written out
-            a0 = fx * iz * sw
-            A[0, :, 0], A[0, :, 1], A[0, :, 2] = a0, 0.0, -a0 * xz
-            A[0, :, 3], A[0, :, 4], A[0, :, 5] = -a0 * X * yz, a0 * (P[:, 2] + X * xz), -a0 * Y
-            a1 = fy * iz * sw
-            A[1, :, 0], A[1, :, 1], A[1, :, 2] = 0.0, a1, -a1 * yz
-            A[1, :, 3], A[1, :, 4], A[1, :, 5] = -a1 * (P[:, 2] + Y * yz), a1 * X * yz, a1 * X
-            g = A[0].T @ (eu * sw) + A[1].T @ (ev * sw)
-            if rows3:
-                a2 = np.where(smask, a0, 0.0)
-                xr = xz - bf / fx * iz  # (X - baseline) / Z
-                A[2, :, 0], A[2, :, 1], A[2, :, 2] = a2, 0.0, -a2 * xr
-                A[2, :, 3], A[2, :, 4] = -a2 * Y * xr, a2 * (P[:, 2] + X * xr)
-                A[2, :, 5] = -a2 * Y
-                g += A[2].T @ (er * sw)
-            Af = A.reshape(-1, 6)
-            H = Af.T @ Af
-            try:
-                dx = -np.linalg.solve(H + _DAMP6, g)
-            except np.linalg.LinAlgError:
+            H = np.zeros((6, 6))
+            g = np.zeros(6)
+            R, t = T[:3, :3], T[:3, 3]
+            for i in range(n):
+                if not m[i]:
+                    continue
+                X = R[0, 0] * Pw[i, 0] + R[0, 1] * Pw[i, 1] + R[0, 2] * Pw[i, 2] + t[0]
+                Y = R[1, 0] * Pw[i, 0] + R[1, 1] * Pw[i, 1] + R[1, 2] * Pw[i, 2] + t[1]
+                Z = R[2, 0] * Pw[i, 0] + R[2, 1] * Pw[i, 1] + R[2, 2] * Pw[i, 2] + t[2]
+                iz = 1.0 / max(Z, 1e-6)
+                xz, yz = X * iz, Y * iz
+                pu = fx * xz + cx
+                eu, ev = pu - ou[i], fy * yz + cy - ov[i]
+                chi2 = eu * eu + ev * ev
+                stereo = has_r and ur[i] >= 0.0
+                er = pu - bf * iz - ur[i] if stereo else 0.0
+                chi2 = (chi2 + er * er) * w[i]
+                d2 = thr[i]
+                hub = (1.0 if chi2 <= d2 else math.sqrt(d2 / max(chi2, 1e-12))) * w[i]
+                sw = math.sqrt(hub)
+                # whitened Jacobian rows (u, v, u_right) of a left perturbation exp(ξ)·T_cw,
+                # ξ = (ρ, φ): d/dρ = dπ/dP, d/dφ = P × dπ/dP, written out
+                a0 = fx * iz * sw
+                J[0, 0], J[0, 1], J[0, 2] = a0, 0.0, -a0 * xz
+                J[0, 3], J[0, 4], J[0, 5] = -a0 * X * yz, a0 * (Z + X * xz), -a0 * Y
+                a1 = fy * iz * sw
+                J[1, 0], J[1, 1], J[1, 2] = 0.0, a1, -a1 * yz
+                J[1, 3], J[1, 4], J[1, 5] = -a1 * (Z + Y * yz), a1 * X * yz, a1 * X
+                rows = 2
+                if stereo:
+                    xr = xz - bf / fx * iz  # (X - baseline) / Z
+                    J[2, 0], J[2, 1], J[2, 2] = a0, 0.0, -a0 * xr
+                    J[2, 3], J[2, 4], J[2, 5] = -a0 * Y * xr, a0 * (Z + X * xr), -a0 * Y
+                    rows = 3
+                for r in range(rows):
+                    e = (eu if r == 0 else ev if r == 1 else er) * sw
+                    for a in range(6):
+                        g[a] += J[r, a] * e
+                        for b in range(a + 1):
+                            H[a, b] += J[r, a] * J[r, b]
+            for a in range(6):
+                H[a, a] += 1e-9
+                for b in range(a):
+                    H[b, a] = H[a, b]
+            dx, ok = _solve_spd6(H, g)
+            if not ok:
                 break
-            T_cw = se3_exp(dx) @ T_cw
+            T = _se3_exp_nb(-dx) @ T
             if np.abs(dx).max() < 1e-5:
                 break
-        chi2, _ = reprojection_chi2(T_cw, pts_w, uv, ur, inv_sigma2, cam)
-        inlier = chi2 <= thr
-        if inlier.sum() < 10 or (inlier == m).all():  # same set: the next round is this one
+        # every observation judged again with the new pose
+        n_in = 0
+        same = True
+        R, t = T[:3, :3], T[:3, 3]
+        for i in range(n):
+            X = R[0, 0] * Pw[i, 0] + R[0, 1] * Pw[i, 1] + R[0, 2] * Pw[i, 2] + t[0]
+            Y = R[1, 0] * Pw[i, 0] + R[1, 1] * Pw[i, 1] + R[1, 2] * Pw[i, 2] + t[1]
+            Z = R[2, 0] * Pw[i, 0] + R[2, 1] * Pw[i, 1] + R[2, 2] * Pw[i, 2] + t[2]
+            if Z <= 1e-6:
+                chi2 = 1e9
+            else:
+                u = fx * X / Z + cx
+                v = fy * Y / Z + cy
+                e2 = (u - ou[i]) ** 2 + (v - ov[i]) ** 2
+                if has_r and ur[i] >= 0.0:
+                    e2 += (u - bf / Z - ur[i]) ** 2
+                chi2 = e2 * w[i]
+            inlier[i] = chi2 <= thr[i]
+            n_in += inlier[i]
+            same = same and inlier[i] == m[i]
+        if n_in < 10 or same:  # same set: the next round is this one
             break
-    return inv_pose(rigid(T_cw)), inlier
+    return T, inlier
 
 
 @dataclass

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import features, triangulate
+from . import features, optimize, triangulate
 from .features import Features, ORBExtractor, ORBParams, hamming, stereo_match
 from .geometry import inv_pose, rigid, rotation_angle
 from .map import KeyFrame, Map
@@ -153,6 +153,7 @@ class Tracker:
         self._extract_right = ORBExtractor(orb)  # its own OpenCV object: runs in a thread
         features.warm_up()  # the numba kernels loaded before the first frame, not in it
         triangulate.warm_up()
+        optimize.warm_up()
         self._pool = ThreadPoolExecutor(1)  # OpenCV releases the GIL: right image alongside
         self._solver = None  # the helper process, for mapping_after_frames > 0
         if self.p.mapping_after_frames > 0:
