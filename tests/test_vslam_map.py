@@ -194,6 +194,33 @@ def test_pose_optimisation_rejects_outliers():
     assert not inl[:40].any() and inl[40:].mean() > 0.9
 
 
+def test_pose_optimisation_reaches_the_robust_minimum():
+    """The returned pose is a minimum of the Huber cost over its inliers (written here in
+    numpy): no small twist along any of the six axes lowers it."""
+    from vslam.optimize import CHI2_MONO, CHI2_STEREO, reprojection_chi2, se3_exp
+    rng = np.random.default_rng(3)
+    cam, Pw = _scene(rng, 300)
+    T_true = make_pose(Rotation.from_rotvec([0.02, 0.05, -0.03]).as_matrix(), [0.1, 0.05, -0.2])
+    uv, ur = _observe(cam, T_true, Pw, rng, noise=1.0)
+    ur[::3] = -1
+    uv[:30] += rng.uniform(6, 20, (30, 2))  # outliers, some near the bound
+    w = 1.2 ** (-2.0 * rng.integers(0, 4, len(Pw)))  # mixed pyramid levels
+    T, inl = optimize_pose(np.eye(4), Pw, uv, ur, w, cam)
+    thr = np.where(ur[inl] >= 0, CHI2_STEREO, CHI2_MONO)
+
+    def cost(T_wc):
+        chi2, _ = reprojection_chi2(inv_pose(T_wc), Pw[inl], uv[inl], ur[inl], w[inl], cam)
+        return np.where(chi2 <= thr, chi2, 2 * np.sqrt(thr * chi2) - thr).sum()
+
+    c0 = cost(T)
+    for axis in range(6):
+        for step in (1e-4, -1e-4):
+            xi = np.zeros(6)
+            xi[axis] = step
+            assert cost(inv_pose(se3_exp(xi) @ inv_pose(T))) >= c0 - 1e-9 * c0
+    assert inl.sum() > 240 and np.linalg.norm(T[:3, 3] - T_true[:3, 3]) < 0.02
+
+
 def test_local_bundle_adjustment_converges_to_truth():
     from vslam.map import Map
     rng = np.random.default_rng(1)
