@@ -627,3 +627,45 @@ def test_merges_chain_and_never_cycle():
     m.merge([0, 1, 3, 4], [1, 2, 4, 3])
     assert list(m.resolve(np.arange(6))) == [2, 2, 2, 3, 4, 5]
     assert m.n_obs[2] == 6 and list(m.alive[:6]) == [False, False, True, True, True, True]
+
+
+def test_window_matches_against_brute_force():
+    """The numba projection search picks, for each projected point, what a numpy brute force
+    over all features picks: the 12 nearest inside rmax, the window rules, the smallest
+    Hamming distance (nearest of equals) and the ratio test against candidates > 3 px off."""
+    from vslam.features import feature_grid, hamming, window_matches
+    rng = np.random.default_rng(5)
+    n, m, radius = 900, 400, 6.0
+    xy = rng.uniform(0, [640, 480], (n, 2)).astype(np.float32)
+    octave = rng.integers(0, 8, n).astype(np.int32)
+    ur = np.where(rng.random(n) < 0.6, xy[:, 0] - rng.uniform(2, 40, n), -1).astype(np.float32)
+    desc = rng.integers(0, 256, (n, 32), dtype=np.uint8)
+    taken = rng.random(n) < 0.1
+    src = rng.integers(0, n, m)  # points seen near a feature, with a similar descriptor
+    qu = xy[src, 0] + rng.normal(0, 3, m)
+    qv = xy[src, 1] + rng.normal(0, 3, m)
+    qur = qu - (xy[src, 0] - ur[src]) + rng.normal(0, 2, m)
+    qoct = np.where(rng.random(m) < 0.5, octave[src], -1).astype(np.int64)
+    qdesc = desc[src] ^ (rng.random((m, 32)) < 0.04).astype(np.uint8)
+    scales = 1.2 ** np.arange(8)
+    rmax = radius * scales[-1]
+    feat, dist = window_matches(qu, qv, qur, qoct, qdesc.view(np.uint64), xy, octave, ur, taken,
+                                desc.view(np.uint64), feature_grid(xy), scales, radius, rmax,
+                                12, 80, 0.85)
+    for q in range(m):
+        d = np.hypot(xy[:, 0] - qu[q], xy[:, 1] - qv[q])
+        nb = np.argsort(d, kind="stable")[:12]
+        nb = nb[d[nb] < rmax]
+        if nb.size == 0:
+            assert feat[q] == -1
+            continue
+        r = radius * (scales[qoct[q]] if qoct[q] >= 0 else scales[octave[nb]])
+        ok = ((d[nb] <= r) & ~taken[nb] & ((ur[nb] < 0) | (np.abs(qur[q] - ur[nb]) <= r))
+              & ((qoct[q] < 0) | (np.abs(octave[nb] - qoct[q]) <= 1)))
+        hd = np.where(ok, hamming(qdesc[q][None], desc[nb]), 999)
+        b = int(hd.argmin())
+        far = ((xy[nb] - xy[nb[b]]) ** 2).sum(1) > 9.0
+        second = np.where(far, hd, 999).min()
+        want = nb[b] if hd[b] <= 80 and hd[b] < 0.85 * second else -1
+        assert feat[q] == want and (want < 0 or dist[q] == hd[b])
+    assert 0.3 * m < (feat >= 0).sum() < m

@@ -10,10 +10,9 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.spatial import cKDTree
 
 from . import features, optimize, triangulate
-from .features import Features, ORBExtractor, ORBParams, hamming, stereo_match
+from .features import Features, ORBExtractor, ORBParams, stereo_match
 from .geometry import inv_pose, rigid, rotation_angle
 from .map import KeyFrame, Map
 from .optimize import (apply_ba, ba_problem, ba_result, ba_task, drop_gross_outliers,
@@ -177,7 +176,7 @@ class Tracker:
         self.last_kf_time = -1e9
         self.n_lost = 0
         self.resets = 0
-        self._tree = None  # k-d tree over the current frame's keypoints
+        self._tree = None  # the current frame's keypoints in a grid (features.feature_grid)
         self.last_frame = None  # (features, point id per feature) of the last tracked frame
         self.n_triangulated = 0  # map points made from two keyframes
         self.n_ba_held = 0  # local BAs solved again with the weak pose prior
@@ -274,38 +273,21 @@ class Tracker:
         scales = self.extract.scales
         rmax = radius * (scales[pt_octave[idx]] if pt_octave is not None
                          else scales[-1]).max()
-        if self._tree is None:
-            self._tree = cKDTree(fl.xy)
-        K = 12
-        dist, nb = self._tree.query(np.stack([u[idx], v[idx]], 1), k=K, distance_upper_bound=rmax)
-        valid = nb < n
-        nbc = np.where(valid, nb, 0)
-        if pt_octave is not None:
-            po = pt_octave[idx, None]
-            valid &= np.abs(fl.octave[nbc] - po) <= 1
-            r = radius * scales[po]
-        else:
-            r = radius * scales[fl.octave[nbc]]
-        valid &= dist <= r
-        urp = u[idx, None] - self.cam.bf / zs[idx, None]
-        st = ur[nbc] >= 0
-        valid &= ~st | (np.abs(urp - ur[nbc]) <= r)
-        if taken is not None:
-            valid &= ~taken[nbc]
-        hd = np.full(valid.shape, 999, np.int32)
-        qi, ki = np.nonzero(valid)  # descriptor distances of the candidates in the window only
-        hd[qi, ki] = hamming(pt_desc[idx[qi]], fl.desc[nbc[qi, ki]])
-        j = hd.argmin(1)
-        rows = np.arange(len(idx))
-        best = hd[rows, j]
-        dxy = fl.xy[nbc] - fl.xy[nbc[rows, j]][:, None, :]
-        far = (dxy ** 2).sum(2) > 9.0  # more than 3 px from the best
-        second = np.where(far, hd, 999).min(1)
-        keep = ((best <= (p.max_hamming if max_hamming is None else max_hamming))
-                & (best < (p.ratio if ratio is None else ratio) * second))
-        cand_kp = nbc[rows, j][keep]
+        if self._tree is None:  # the frame's features in a grid, made once per frame
+            self._tree = features.feature_grid(fl.xy)
+        po = (pt_octave[idx].astype(np.int64) if pt_octave is not None
+              else np.full(idx.size, -1, np.int64))
+        feat, dist = features.window_matches(
+            u[idx], v[idx], u[idx] - self.cam.bf / zs[idx], po,
+            np.ascontiguousarray(pt_desc[idx]).view(np.uint64), fl.xy, fl.octave, ur,
+            taken if taken is not None else np.zeros(n, bool),
+            np.ascontiguousarray(fl.desc).view(np.uint64), self._tree, scales.astype(np.float64),
+            float(radius), float(rmax), 12, p.max_hamming if max_hamming is None else max_hamming,
+            p.ratio if ratio is None else ratio)
+        keep = feat >= 0
+        cand_kp = feat[keep]
         cand_pt = pt_ids[idx][keep]
-        cand_d = best[keep]
+        cand_d = dist[keep]
         # one map point per feature: the closest descriptor wins
         order = np.argsort(cand_d, kind="stable")
         _, first = np.unique(cand_kp[order], return_index=True)
