@@ -630,10 +630,10 @@ def test_merges_chain_and_never_cycle():
 
 
 def test_window_matches_against_brute_force():
-    """The numba projection search picks, for each projected point, what a numpy brute force
-    over all features picks: the 12 nearest inside rmax, the window rules, the smallest
-    Hamming distance (nearest of equals) and the ratio test against candidates > 3 px off."""
-    from vslam.features import feature_grid, hamming, window_matches
+    """The numba window rules and ratio test over a k-d tree's 12 nearest candidates pick,
+    for each projected point, what a numpy brute force over all features picks."""
+    from scipy.spatial import cKDTree
+    from vslam.features import hamming, window_matches
     rng = np.random.default_rng(5)
     n, m, radius = 900, 400, 6.0
     xy = rng.uniform(0, [640, 480], (n, 2)).astype(np.float32)
@@ -647,25 +647,26 @@ def test_window_matches_against_brute_force():
     qur = qu - (xy[src, 0] - ur[src]) + rng.normal(0, 2, m)
     qoct = np.where(rng.random(m) < 0.5, octave[src], -1).astype(np.int64)
     qdesc = desc[src] ^ (rng.random((m, 32)) < 0.04).astype(np.uint8)
+    qu[:5] = -500.0  # nothing near these
     scales = 1.2 ** np.arange(8)
     rmax = radius * scales[-1]
-    feat, dist = window_matches(qu, qv, qur, qoct, qdesc.view(np.uint64), xy, octave, ur, taken,
-                                desc.view(np.uint64), feature_grid(xy), scales, radius, rmax,
-                                12, 80, 0.85)
+    nd, nb = cKDTree(xy).query(np.c_[qu, qv], k=12, distance_upper_bound=rmax)
+    feat, dist = window_matches(nb, nd, qur, qoct, qdesc.view(np.uint64), xy, octave, ur, taken,
+                                desc.view(np.uint64), scales, radius, 80, 0.85)
     for q in range(m):
         d = np.hypot(xy[:, 0] - qu[q], xy[:, 1] - qv[q])
-        nb = np.argsort(d, kind="stable")[:12]
-        nb = nb[d[nb] < rmax]
-        if nb.size == 0:
+        near = np.argsort(d, kind="stable")[:12]
+        near = near[d[near] < rmax]
+        if near.size == 0:
             assert feat[q] == -1
             continue
-        r = radius * (scales[qoct[q]] if qoct[q] >= 0 else scales[octave[nb]])
-        ok = ((d[nb] <= r) & ~taken[nb] & ((ur[nb] < 0) | (np.abs(qur[q] - ur[nb]) <= r))
-              & ((qoct[q] < 0) | (np.abs(octave[nb] - qoct[q]) <= 1)))
-        hd = np.where(ok, hamming(qdesc[q][None], desc[nb]), 999)
+        r = radius * (scales[qoct[q]] if qoct[q] >= 0 else scales[octave[near]])
+        ok = ((d[near] <= r) & ~taken[near] & ((ur[near] < 0) | (np.abs(qur[q] - ur[near]) <= r))
+              & ((qoct[q] < 0) | (np.abs(octave[near] - qoct[q]) <= 1)))
+        hd = np.where(ok, hamming(qdesc[q][None], desc[near]), 999)
         b = int(hd.argmin())
-        far = ((xy[nb] - xy[nb[b]]) ** 2).sum(1) > 9.0
+        far = ((xy[near] - xy[near[b]]) ** 2).sum(1) > 9.0
         second = np.where(far, hd, 999).min()
-        want = nb[b] if hd[b] <= 80 and hd[b] < 0.85 * second else -1
+        want = near[b] if hd[b] <= 80 and hd[b] < 0.85 * second else -1
         assert feat[q] == want and (want < 0 or dist[q] == hd[b])
-    assert 0.3 * m < (feat >= 0).sum() < m
+    assert 0.3 * m < (feat >= 0).sum() < m and (feat[:5] == -1).all()

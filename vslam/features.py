@@ -10,7 +10,6 @@ Everything is vectorised over features.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import cv2
@@ -209,108 +208,55 @@ def _sad_profile(left_img, right_img, xi, yi, xr, w, L):
     return sad, halves
 
 
-_GRID_CELL = 16.0  # pixels: the cells that :func:`window_matches` looks features up in
-
-
 @njit(cache=True, nogil=True)
-def feature_grid(xy):
-    """Features (N×2 positions) binned in square cells of ``_GRID_CELL`` pixels: (indices
-    sorted by cell, row-major, ascending within a cell; start of each cell's run; columns;
-    rows). The lookup structure of :func:`window_matches`, made once per frame."""
+def window_matches(nb, nd, qur, qoct, qdesc, xy, octave, ur, taken, desc, scales, radius,
+                   max_hamming, ratio):
+    """For each projected point, the feature it matches in its window, or -1.
+
+    ``nb``/``nd``: each point's candidate features and their distances (pixels) to it,
+    nearest first, as a k-d tree's k-nearest query gives them (an index >= the number of
+    features pads a short row). A candidate is in the window when within ``radius`` · scale
+    of the point's pyramid level ``qoct`` (of the feature's where that is -1), within one
+    level of it, with a right-image x that agrees with the point's predicted ``qur`` (or
+    none), and not ``taken``. The match is the candidate of smallest Hamming distance (the
+    first of equals) if that is at most ``max_hamming`` and under ``ratio`` × the smallest
+    among the candidates more than 3 px from it (999 for candidates out of the window).
+    Returns (feature per point, its Hamming distance)."""
+    m, k = nb.shape
     n = xy.shape[0]
-    nx = ny = 1
-    for j in range(n):
-        nx = max(nx, int(max(xy[j, 0], 0.0) / _GRID_CELL) + 1)
-        ny = max(ny, int(max(xy[j, 1], 0.0) / _GRID_CELL) + 1)
-    key = np.empty(n, np.int64)
-    start = np.zeros(nx * ny + 1, np.int64)
-    for j in range(n):
-        key[j] = (int(max(xy[j, 1], 0.0) / _GRID_CELL) * nx
-                  + int(max(xy[j, 0], 0.0) / _GRID_CELL))
-        start[key[j] + 1] += 1
-    for c in range(nx * ny):
-        start[c + 1] += start[c]
-    order = np.empty(n, np.int64)
-    fill = start[:-1].copy()
-    for j in range(n):
-        order[fill[key[j]]] = j
-        fill[key[j]] += 1
-    return order, start, nx, ny
-
-
-@njit(cache=True, nogil=True)
-def window_matches(qu, qv, qur, qoct, qdesc, xy, octave, ur, taken, desc, grid, scales,
-                   radius, rmax, k, max_hamming, ratio):
-    """For each projected point (qu, qv; its predicted right x ``qur``; its last pyramid
-    level ``qoct``, or -1 where unknown) the feature it matches in its window, or -1.
-
-    Its candidates are the ``k`` features nearest to it closer than ``rmax`` (ties by
-    index). A candidate is in the window when within ``radius`` · scale of the point's level
-    (of the feature's where the point's is unknown), within one level of the point's, with
-    a right-image x that agrees (or none), and not ``taken``. The match is the candidate of
-    smallest Hamming distance (the nearest of equals) if that is at most ``max_hamming`` and
-    under ``ratio`` × the smallest among the candidates more than 3 px from it (999 for
-    candidates out of the window). Returns (feature per point, its Hamming distance)."""
-    order, start, nx, ny = grid
-    m = qu.shape[0]
     out = np.full(m, -1, np.int64)
     out_d = np.full(m, 999, np.int32)
-    nd = np.empty(k)
-    nj = np.empty(k, np.int64)
     hd = np.empty(k, np.int32)
-    r2max = rmax * rmax
     for q in range(m):
-        u, v = qu[q], qv[q]
-        # the k nearest within rmax: insertion into a short sorted list
-        cnt = 0
-        c0 = max(int((u - rmax) / _GRID_CELL), 0) if u - rmax > 0 else 0
-        c1 = min(int((u + rmax) / _GRID_CELL), nx - 1)
-        r0 = max(int((v - rmax) / _GRID_CELL), 0) if v - rmax > 0 else 0
-        r1 = min(int((v + rmax) / _GRID_CELL), ny - 1)
-        for row in range(r0, r1 + 1):
-            for col in range(c0, c1 + 1):
-                cc = row * nx + col
-                for t in range(start[cc], start[cc + 1]):
-                    j = order[t]
-                    dx, dy = xy[j, 0] - u, xy[j, 1] - v
-                    d2 = dx * dx + dy * dy
-                    if d2 >= r2max:
-                        continue
-                    if cnt == k and (d2 > nd[k - 1] or (d2 == nd[k - 1] and j > nj[k - 1])):
-                        continue
-                    pos = cnt if cnt < k else k - 1
-                    while pos > 0 and (nd[pos - 1] > d2 or (nd[pos - 1] == d2 and nj[pos - 1] > j)):
-                        if pos < k:
-                            nd[pos], nj[pos] = nd[pos - 1], nj[pos - 1]
-                        pos -= 1
-                    nd[pos], nj[pos] = d2, j
-                    if cnt < k:
-                        cnt += 1
-        if cnt == 0:
-            continue
         po = qoct[q]
-        best, arg = 1 << 20, -1
-        for a in range(cnt):
-            j = nj[a]
+        best, arg = 1 << 20, 0
+        for a in range(k):
+            j = nb[q, a]
             hd[a] = 999
+            if j >= n:
+                continue
             if po >= 0:
                 if abs(octave[j] - po) > 1:
                     continue
                 r = radius * scales[po]
             else:
                 r = radius * scales[octave[j]]
-            if math.sqrt(nd[a]) > r or taken[j]:
+            if nd[q, a] > r or taken[j]:
                 continue
             if ur[j] >= 0 and abs(qur[q] - ur[j]) > r:
                 continue
             hd[a] = hamming256(qdesc, q, desc, j)
-        for a in range(cnt):
+        for a in range(k):
             if hd[a] < best:
                 best, arg = hd[a], a
-        jb = nj[arg]
+        jb = nb[q, arg]
+        if jb >= n:  # (no candidate at all)
+            continue
         second = 999
-        for a in range(cnt):
-            j = nj[a]
+        for a in range(k):
+            j = nb[q, a]
+            if j >= n:
+                continue
             dx, dy = xy[j, 0] - xy[jb, 0], xy[j, 1] - xy[jb, 1]
             if dx * dx + dy * dy > 9.0 and hd[a] < second:
                 second = hd[a]
@@ -327,9 +273,8 @@ def warm_up() -> None:
                  5, 5)
     f2, i4, d4, i8 = z((0, 2), np.float32), z(0, np.int32), z((0, 4), np.uint64), z(0, np.int64)
     _row_candidates(f2, i4, d4, f2, i4, d4, i8, i8, i8, 48, 1.0)
-    f8, f4 = z(0), z(0, np.float32)
-    window_matches(f8, f8, f8, i8, d4, f2, i4, f4, z(0, bool), d4, feature_grid(f2),
-                   z(8), 15.0, 15.0, 12, 80, 0.85)
+    window_matches(z((0, 12), np.int64), z((0, 12)), z(0), i8, d4, f2, i4, z(0, np.float32),
+                   z(0, bool), d4, z(8), 15.0, 80, 0.85)
 
 
 def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_img: np.ndarray,

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from . import features, optimize, triangulate
 from .features import Features, ORBExtractor, ORBParams, stereo_match
@@ -176,7 +177,7 @@ class Tracker:
         self.last_kf_time = -1e9
         self.n_lost = 0
         self.resets = 0
-        self._tree = None  # the current frame's keypoints in a grid (features.feature_grid)
+        self._tree = None  # k-d tree over the current frame's keypoints
         self.last_frame = None  # (features, point id per feature) of the last tracked frame
         self.n_triangulated = 0  # map points made from two keyframes
         self.n_ba_held = 0  # local BAs solved again with the weak pose prior
@@ -273,16 +274,18 @@ class Tracker:
         scales = self.extract.scales
         rmax = radius * (scales[pt_octave[idx]] if pt_octave is not None
                          else scales[-1]).max()
-        if self._tree is None:  # the frame's features in a grid, made once per frame
-            self._tree = features.feature_grid(fl.xy)
+        if self._tree is None:
+            self._tree = cKDTree(fl.xy)
+        dist, nb = self._tree.query(np.stack([u[idx], v[idx]], 1), k=12, distance_upper_bound=rmax)
         po = (pt_octave[idx].astype(np.int64) if pt_octave is not None
               else np.full(idx.size, -1, np.int64))
+        # the window rules, descriptor distances and ratio test over those 12 (numba)
         feat, dist = features.window_matches(
-            u[idx], v[idx], u[idx] - self.cam.bf / zs[idx], po,
+            nb, dist, u[idx] - self.cam.bf / zs[idx], po,
             np.ascontiguousarray(pt_desc[idx]).view(np.uint64), fl.xy, fl.octave, ur,
             taken if taken is not None else np.zeros(n, bool),
-            np.ascontiguousarray(fl.desc).view(np.uint64), self._tree, scales.astype(np.float64),
-            float(radius), float(rmax), 12, p.max_hamming if max_hamming is None else max_hamming,
+            np.ascontiguousarray(fl.desc).view(np.uint64), scales.astype(np.float64),
+            float(radius), p.max_hamming if max_hamming is None else max_hamming,
             p.ratio if ratio is None else ratio)
         keep = feat >= 0
         cand_kp = feat[keep]
