@@ -22,26 +22,6 @@ def _hat(v):
     return z
 
 
-def se3_exp(xi: np.ndarray) -> np.ndarray:
-    """exp of a twist (ρ, φ) as a 4×4 matrix (scalar trigonometry: it runs once per
-    Gauss–Newton step, where numpy's per-call cost on tiny arrays dominates)."""
-    phi = xi[3:]
-    th = math.sqrt(float(phi @ phi))
-    K = _hat(phi)
-    T = np.eye(4)
-    if th < 1e-10:
-        T[:3, :3] += K
-        T[:3, 3] = xi[:3] + 0.5 * (K @ xi[:3])
-        return T
-    a = math.sin(th) / th
-    b = (1.0 - math.cos(th)) / (th * th)
-    c = (1.0 - a) / (th * th)
-    K2 = K @ K
-    T[:3, :3] += a * K + b * K2
-    T[:3, 3] = xi[:3] + (b * K + c * K2) @ xi[:3]
-    return T
-
-
 def reprojection_chi2(T_cw, pts_w, uv, ur, inv_sigma2, cam):
     """Squared whitened reprojection errors; stereo rows use (u, v, u_right)."""
     Pc = pts_w @ T_cw[:3, :3].T + T_cw[:3, 3]
@@ -85,8 +65,8 @@ def warm_up() -> None:
 
 
 @njit(cache=True, nogil=True)
-def _se3_exp_nb(xi):
-    """:func:`se3_exp` for numba."""
+def se3_exp(xi):
+    """exp of a twist (ρ, φ) as a 4×4 matrix (numba: it runs once per Gauss–Newton step)."""
     T = np.eye(4)
     p0, p1, p2 = xi[3], xi[4], xi[5]
     K = np.zeros((3, 3))
@@ -199,7 +179,7 @@ def _pose_gauss_newton(T_cw, Pw, ou, ov, ur, w, fx, fy, cx, cy, bf, rounds, iter
             dx, ok = _solve_spd6(H, g)
             if not ok:
                 break
-            T = _se3_exp_nb(-dx) @ T
+            T = se3_exp(-dx) @ T
             if np.abs(dx).max() < 1e-5:
                 break
         # every observation judged again with the new pose
