@@ -118,6 +118,15 @@ def _solve_spd6(H, g):
 
 
 @njit(cache=True, nogil=True)
+def _in_camera(T, Pw, i):
+    """Point ``Pw[i]`` in the camera frame of camera-from-world ``T`` (X, Y, Z)."""
+    p0, p1, p2 = Pw[i, 0], Pw[i, 1], Pw[i, 2]
+    return (T[0, 0] * p0 + T[0, 1] * p1 + T[0, 2] * p2 + T[0, 3],
+            T[1, 0] * p0 + T[1, 1] * p1 + T[1, 2] * p2 + T[1, 3],
+            T[2, 0] * p0 + T[2, 1] * p1 + T[2, 2] * p2 + T[2, 3])
+
+
+@njit(cache=True, nogil=True)
 def _pose_gauss_newton(T_cw, Pw, ou, ov, ur, w, fx, fy, cx, cy, bf, rounds, iters):
     """:func:`optimize_pose`'s rounds on camera-from-world ``T_cw``; ``bf`` < 0: no right
     image. Observation i is stereo where ur[i] >= 0 (u, v, u_right), else (u, v)."""
@@ -134,13 +143,10 @@ def _pose_gauss_newton(T_cw, Pw, ou, ov, ur, w, fx, fy, cx, cy, bf, rounds, iter
         for _ in range(iters):
             H = np.zeros((6, 6))
             g = np.zeros(6)
-            R, t = T[:3, :3], T[:3, 3]
             for i in range(n):
                 if not m[i]:
                     continue
-                X = R[0, 0] * Pw[i, 0] + R[0, 1] * Pw[i, 1] + R[0, 2] * Pw[i, 2] + t[0]
-                Y = R[1, 0] * Pw[i, 0] + R[1, 1] * Pw[i, 1] + R[1, 2] * Pw[i, 2] + t[1]
-                Z = R[2, 0] * Pw[i, 0] + R[2, 1] * Pw[i, 1] + R[2, 2] * Pw[i, 2] + t[2]
+                X, Y, Z = _in_camera(T, Pw, i)
                 iz = 1.0 / max(Z, 1e-6)
                 xz, yz = X * iz, Y * iz
                 pu = fx * xz + cx
@@ -185,11 +191,8 @@ def _pose_gauss_newton(T_cw, Pw, ou, ov, ur, w, fx, fy, cx, cy, bf, rounds, iter
         # every observation judged again with the new pose
         n_in = 0
         same = True
-        R, t = T[:3, :3], T[:3, 3]
         for i in range(n):
-            X = R[0, 0] * Pw[i, 0] + R[0, 1] * Pw[i, 1] + R[0, 2] * Pw[i, 2] + t[0]
-            Y = R[1, 0] * Pw[i, 0] + R[1, 1] * Pw[i, 1] + R[1, 2] * Pw[i, 2] + t[1]
-            Z = R[2, 0] * Pw[i, 0] + R[2, 1] * Pw[i, 1] + R[2, 2] * Pw[i, 2] + t[2]
+            X, Y, Z = _in_camera(T, Pw, i)
             if Z <= 1e-6:
                 chi2 = 1e9
             else:

@@ -280,7 +280,7 @@ class Tracker:
         po = (pt_octave[idx].astype(np.int64) if pt_octave is not None
               else np.full(idx.size, -1, np.int64))
         # the window rules, descriptor distances and ratio test over those 12 (numba)
-        feat, dist = features.window_matches(
+        feat, hd = features.window_matches(
             nb, dist, u[idx] - self.cam.bf / zs[idx], po,
             np.ascontiguousarray(pt_desc[idx]).view(np.uint64), fl.xy, fl.octave, ur,
             taken if taken is not None else np.zeros(n, bool),
@@ -290,7 +290,7 @@ class Tracker:
         keep = feat >= 0
         cand_kp = feat[keep]
         cand_pt = pt_ids[idx][keep]
-        cand_d = dist[keep]
+        cand_d = hd[keep]
         # one map point per feature: the closest descriptor wins
         order = np.argsort(cand_d, kind="stable")
         _, first = np.unique(cand_kp[order], return_index=True)

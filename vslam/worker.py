@@ -119,10 +119,12 @@ def main() -> None:
     for name in TASKS:
         task_function(name)
     import gtsam  # noqa: F401
-    import gc
-    from .runtime import LOOP_THRESHOLDS
-    gc.freeze()  # what is loaded stays out of collections (see vslam.runtime)
-    gc.set_threshold(*LOOP_THRESHOLDS)
+    from .runtime import collector_paused
+    with collector_paused():  # what is loaded stays out of collections
+        _serve(inp, out)
+
+
+def _serve(inp, out) -> None:
     while True:
         try:
             req = _read(inp)
@@ -135,7 +137,6 @@ def main() -> None:
             res = {"_error": np.array(f"{type(e).__name__}: {e}")}
         out.write(_pack(res))
         out.flush()
-
 
 if __name__ == "__main__":
     main()
