@@ -526,6 +526,32 @@ def test_maps_a_rendered_stretch(stretch, tmp_path):
         assert (tmp_path / "map" / name).stat().st_size > 0
 
 
+def test_features_made_ahead_track_as_features_made_in_track(stretch):
+    """`vslam map` makes the next frame's features in a thread while this one is tracked;
+    they never read the map, so tracking sees what it would have made itself: the same
+    poses, bit for bit, and the same keyframes."""
+    from vslam.tracking import Tracker, TrackerParams
+    seq = open_sequence(stretch)
+    frames = [seq.frame(i, depth=False) for i in range(40)]
+    runs = []
+    for ahead in (False, True):
+        t = Tracker(seq.camera, TrackerParams(loop_closing=False, mapping_after_frames=0))
+        poses, kfs = [], []
+        fut = t.features_ahead(frames[0].left_gray, frames[0].right_gray) if ahead else None
+        for i, f in enumerate(frames):
+            cur = fut
+            if ahead and i + 1 < len(frames):
+                fut = t.features_ahead(frames[i + 1].left_gray, frames[i + 1].right_gray)
+            info = t.track(i, f.timestamp, f.left_gray, f.right_gray, cur)
+            poses.append(info["pose"])
+            kfs.append(info["keyframe"])
+        t.finish()
+        runs.append((poses, kfs))
+    (p0, k0), (p1, k1) = runs
+    assert k0 == k1 and sum(k0) >= 3
+    assert all(a is not None and np.array_equal(a, b) for a, b in zip(p0, p1))
+
+
 def test_black_frame_does_not_crash(stretch, tmp_path):
     """A dropped (black) frame in the middle: marked lost, tracking recovers afterwards."""
     import shutil

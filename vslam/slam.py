@@ -44,8 +44,16 @@ def _run(seq, tracker, startup, out, max_frames, force, progress) -> dict:
         from tqdm import tqdm
         bar = tqdm(total=n, desc="map", unit="frame", mininterval=0.5, disable=None)
     t_start = time.perf_counter()
-    for i, f in enumerate(seq.prefetch(range(n), depth=False)):
-        info = tracker.track(i, f.timestamp, f.left_gray, f.right_gray)
+    frames = seq.prefetch(range(n), depth=False)
+    # one frame ahead: the next frame's features are made while this one is tracked
+    nxt = next(frames, None)
+    ahead = tracker.features_ahead(nxt.left_gray, nxt.right_gray) if nxt is not None else None
+    for i in range(n):
+        f, features = nxt, ahead
+        nxt = next(frames, None)
+        ahead = (tracker.features_ahead(nxt.left_gray, nxt.right_gray) if nxt is not None
+                 else None)
+        info = tracker.track(i, f.timestamp, f.left_gray, f.right_gray, features)
         kfs = tracker.map.keyframes
         if info["pose"] is not None and kfs:
             ref = kfs[-1]

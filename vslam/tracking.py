@@ -5,7 +5,7 @@ tracking loss by a new local map joined to the last good pose."""
 from __future__ import annotations
 
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -155,6 +155,7 @@ class Tracker:
         triangulate.warm_up()
         optimize.warm_up()
         self._pool = ThreadPoolExecutor(1)  # OpenCV releases the GIL: right image alongside
+        self._ahead = ThreadPoolExecutor(1)  # the next frame's features (see features_ahead)
         self._solver = None  # the helper process, for mapping_after_frames > 0
         if self.p.mapping_after_frames > 0:
             from .worker import SolverProcess
@@ -200,6 +201,13 @@ class Tracker:
                                  ratio=self.p.stereo_ratio,
                                  max_half_spread=self.p.stereo_half_spread)
         return fl, ur, depth
+
+    def features_ahead(self, left, right) -> Future:
+        """Start a frame's features (both images' ORB, stereo matching) in a background
+        thread and return the future to pass to :meth:`track`. They never read the map, so
+        the next frame's are made while this one is tracked (OpenCV and the numba kernels
+        release the GIL); the result is the one :meth:`track` makes itself."""
+        return self._ahead.submit(self._frame_features, left, right)
 
     def _new_keyframe(self, frame_idx, ts, T_wc, fl, ur, depth, point_ids, all_close=False):
         mp = self.map
@@ -332,12 +340,15 @@ class Tracker:
             self.loop.on_keyframe(kf)
         return True
 
-    def track(self, frame_idx: int, ts: float, left: np.ndarray, right: np.ndarray) -> dict:
+    def track(self, frame_idx: int, ts: float, left: np.ndarray, right: np.ndarray,
+              features: Future | None = None) -> dict:
+        """Track one stereo frame. ``features``: this frame's features, started by
+        :meth:`features_ahead` (else they are made here)."""
         t0 = time.perf_counter()
-        job = self._pool.submit(self._extract_right, right)
         # the features first: a BA or a pose graph solving in the helper process meanwhile
         # has that much longer before it is due (they never read the map)
-        fl, ur, depth = self._frame_features(left, right, job)
+        fl, ur, depth = (features.result() if features is not None
+                         else self._frame_features(left, right))
         self._poll_mapping()
         n_loops = len(self.loop.loops) if self.loop is not None else 0
         if self.loop is not None:
@@ -642,6 +653,7 @@ class Tracker:
         """Wait for background mapping and loop correction and apply them (call once after
         the last frame); after a run that closed loops, a global bundle adjustment."""
         self._poll_mapping(wait=True)
+        self._ahead.shutdown(wait=True)
         if self._solver is not None:
             self._solver.close()
             self._solver = None
