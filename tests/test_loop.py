@@ -344,7 +344,7 @@ def test_pose_graph_solved_in_a_helper_process_as_here():
     import time
 
     from vslam.geometry import make_pose
-    from vslam.loop import solve_pose_graph
+    from vslam.optimize import solve_pose_graph
     from vslam.worker import SolverProcess
     rng = np.random.default_rng(0)
     n = 5000  # a drifted circle of keyframes, closed by one loop edge

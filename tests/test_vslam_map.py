@@ -6,7 +6,8 @@ from scipy.spatial.transform import Rotation
 from vslam.features import ORBExtractor, ORBParams, hamming, stereo_match
 from vslam.geometry import inv_pose, make_pose
 from vslam.io import open_sequence
-from vslam.optimize import local_bundle_adjustment, optimize_pose
+from vslam.optimize import local_bundle_adjustment
+from vslam.pose import optimize_pose
 
 
 @pytest.fixture(scope="module")
@@ -197,7 +198,8 @@ def test_pose_optimisation_rejects_outliers():
 def test_pose_optimisation_reaches_the_robust_minimum():
     """The returned pose is a minimum of the Huber cost over its inliers (written here in
     numpy): no small twist along any of the six axes lowers it."""
-    from vslam.optimize import CHI2_MONO, CHI2_STEREO, reprojection_chi2, se3_exp
+    from vslam.optimize import CHI2_MONO, CHI2_STEREO, reprojection_chi2
+    from vslam.pose import se3_exp
     rng = np.random.default_rng(3)
     cam, Pw = _scene(rng, 300)
     T_true = make_pose(Rotation.from_rotvec([0.02, 0.05, -0.03]).as_matrix(), [0.1, 0.05, -0.2])

@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+
+# scipy.spatial.transform is imported where it is used: loading it takes ~0.4 s, and the
+# GTSAM helper process (vslam.worker) needs none of it
 
 
 def make_pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -27,11 +29,13 @@ def inv_pose(T: np.ndarray) -> np.ndarray:
 
 def quat_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:
     """N×4 quaternions (x, y, z, w) to N×3×3 rotations; quaternions are normalised first."""
+    from scipy.spatial.transform import Rotation
     q = np.atleast_2d(np.asarray(q, dtype=np.float64))
     return Rotation.from_quat(q).as_matrix()
 
 
 def matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
     return Rotation.from_matrix(np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)).as_quat()
 
 
@@ -46,6 +50,7 @@ def poses_from_tq(t: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:
 
 def orthonormalize(R: np.ndarray) -> np.ndarray:
     """Nearest rotation matrices (N×3×3) to possibly non-orthonormal 3×3 matrices."""
+    from scipy.spatial.transform import Rotation
     R = np.asarray(R, dtype=np.float64)
     return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_matrix().reshape(R.shape)
 
@@ -75,6 +80,7 @@ def rotation_angle(R: np.ndarray) -> np.ndarray:
 
 def interpolate_poses(times: np.ndarray, poses: np.ndarray, query: np.ndarray) -> np.ndarray:
     """Linear / slerp interpolation of poses at query times (inside [times[0], times[-1]])."""
+    from scipy.spatial.transform import Rotation, Slerp
     rots = Rotation.from_matrix(poses[:, :3, :3])
     slerp = Slerp(times, rots)
     out = np.tile(np.eye(4), (len(query), 1, 1))

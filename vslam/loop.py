@@ -37,8 +37,9 @@ import numpy as np
 
 from .features import Features
 from .geometry import inv_pose, rigid, rotation_angle
-from .optimize import optimize_pose
+from .optimize import solve_pose_graph
 from .place import PlaceIndex, warm_up
+from .pose import optimize_pose
 from .tracking import pnp_from_descriptors
 from .worker import SolverProcess
 
@@ -524,39 +525,3 @@ def _refit(t, p, kf):
         return None
     T, inl, _ = t._pose_from_assoc(kf.T_wc, Features(kf.xy, kf.octave, kf.desc), kf.ur, assoc)
     return T if inl.size >= p.min_matches else None
-
-
-def solve_pose_graph(a: dict) -> dict:
-    """All keyframes (``poses``), the ``edges`` measured from them (odometry where ``odom``,
-    else covisibility, twice the odometry sigmas), loop edges ``loops_ij`` measured
-    (``loops_Z``); keyframe 0 fixed; Levenberg–Marquardt. Returns the optimised ``poses``
-    (none when the solve failed) and the ``seconds`` it took. Arrays in, arrays out: it runs
-    in the helper process (:mod:`vslam.worker`)."""
-    import gtsam
-    t0 = time.perf_counter()
-    P = a["poses"]
-    g = gtsam.NonlinearFactorGraph()
-    v = gtsam.Values()
-    for k, T in enumerate(P):
-        v.insert(k, gtsam.Pose3(T))
-    sigma_m, sigma_deg = (float(x) for x in a["sigmas"])
-    sig = np.r_[[np.radians(sigma_deg)] * 3, [sigma_m] * 3]
-    odom = gtsam.noiseModel.Diagonal.Sigmas(sig)
-    covis = gtsam.noiseModel.Diagonal.Sigmas(sig * 2)
-    loop = gtsam.noiseModel.Diagonal.Sigmas(sig)  # verified: no robust kernel (it would
-    # down-weight exactly the large corrections a loop exists to make)
-    E = a["edges"]
-    rel = rigid(inv_pose(P[E[:, 0]]) @ P[E[:, 1]])  # measured from the poses given
-    for (i, j), Z, is_odom in zip(E.tolist(), rel, a["odom"].tolist()):
-        g.add(gtsam.BetweenFactorPose3(i, j, gtsam.Pose3(Z), odom if is_odom else covis))
-    for (i, j), Z in zip(a["loops_ij"].tolist(), a["loops_Z"]):
-        g.add(gtsam.BetweenFactorPose3(i, j, gtsam.Pose3(Z), loop))
-    g.add(gtsam.PriorFactorPose3(0, gtsam.Pose3(P[0]), gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)))
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(50)
-    try:
-        res = gtsam.LevenbergMarquardtOptimizer(g, v, params).optimize()
-        out = np.stack([res.atPose3(k).matrix() for k in range(len(P))])
-    except RuntimeError:
-        out = np.zeros((0, 4, 4))
-    return dict(poses=out, seconds=np.array(time.perf_counter() - t0))

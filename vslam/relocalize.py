@@ -20,7 +20,7 @@ import numpy as np
 from .errors import CalibrationError, SequenceError, VslamError
 from .geometry import inv_pose, rigid
 from .loop import grid_cells
-from .optimize import optimize_pose
+from .pose import optimize_pose
 from .tracking import pnp_from_descriptors
 
 TRACKING, RELOCALIZED, LOST = "tracking", "relocalized", "lost"

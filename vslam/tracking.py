@@ -12,12 +12,13 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import features, optimize, triangulate
+from . import features, pose, triangulate
 from .features import Features, ORBExtractor, ORBParams, stereo_match
 from .geometry import inv_pose, rigid, rotation_angle
 from .map import KeyFrame, Map
 from .optimize import (apply_ba, ba_problem, ba_result, ba_task, drop_gross_outliers,
-                       drop_weak_points, optimize_pose, solve_ba)
+                       drop_weak_points, solve_ba)
+from .pose import optimize_pose
 from .triangulate import TriangulationParams, triangulate_pair
 
 OK, LOST, INIT = "tracking", "lost", "initialised"
@@ -153,7 +154,7 @@ class Tracker:
         self._extract_right = ORBExtractor(orb)  # its own OpenCV object: runs in a thread
         features.warm_up()  # the numba kernels loaded before the first frame, not in it
         triangulate.warm_up()
-        optimize.warm_up()
+        pose.warm_up()
         self._pool = ThreadPoolExecutor(1)  # OpenCV releases the GIL: right image alongside
         self._ahead = ThreadPoolExecutor(1)  # the next frame's features (see features_ahead)
         self._solver = None  # the helper process, for mapping_after_frames > 0

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-TASKS = {"pose_graph": ("vslam.loop", "solve_pose_graph"),
+TASKS = {"pose_graph": ("vslam.optimize", "solve_pose_graph"),
          "bundle_adjustment": ("vslam.optimize", "solve_ba_arrays")}
 
 
