@@ -240,8 +240,9 @@ def test_local_bundle_adjustment_converges_to_truth():
 
 
 def test_bundle_adjustment_orderings_reach_the_same_optimum():
-    """Points eliminated first (the Schur complement, local BA's default) and GTSAM's METIS
-    ordering solve the same problem: the same poses and points, at the truth."""
+    """Points eliminated first (the Schur complement, local BA's default; with the poses in
+    COLAMD's order, global BA's) and GTSAM's METIS and COLAMD orderings solve the same
+    problem: the same poses and points, at the truth."""
     from vslam.map import Map
     from vslam.optimize import ba_problem, solve_ba
     rng = np.random.default_rng(2)
@@ -250,12 +251,12 @@ def test_bundle_adjustment_orderings_reach_the_same_optimum():
     truth = _arc(5, 0.02, 0.25, 0.1)
     ids, kfs = _drifted_keyframes(mp, cam, Pw, truth, rng)
     out = {}
-    for order in ("points_first", "METIS", "COLAMD"):
+    for order in ("points_first", "points_first_colamd", "METIS", "COLAMD"):
         res = solve_ba(ba_problem(kfs, {0}, mp), cam, np.ones(8), iterations=20, ordering=order)
         out[order] = res
         err = max(np.linalg.norm(T[:3, 3] - truth[k][:3, 3]) for k, (_, T) in res.poses.items())
         assert err < 0.01, (order, err)
-    for order in ("METIS", "COLAMD"):
+    for order in ("points_first_colamd", "METIS", "COLAMD"):
         for k, (_, T) in out[order].poses.items():
             assert np.abs(T - out["points_first"].poses[k][1]).max() < 1e-6
         assert np.abs(out[order].xyz - out["points_first"].xyz).max() < 1e-5

@@ -11,6 +11,7 @@ Everything is vectorised over features.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from operator import attrgetter
 
 import cv2
 import numpy as np
@@ -52,6 +53,9 @@ class ORBParams:
     # corners per 640×480 image, scaled with the image area
 
 
+_RESPONSE, _OCTAVE = attrgetter("response"), attrgetter("octave")  # (faster than a lambda)
+
+
 class ORBExtractor:
     def __init__(self, p: ORBParams | None = None):
         self.p = p or ORBParams()
@@ -78,7 +82,7 @@ class ORBExtractor:
         if not kps:
             return Features.empty()
         xy = cv2.KeyPoint_convert(kps)
-        resp = np.fromiter((k.response for k in kps), np.float32, len(kps))
+        resp = np.fromiter(map(_RESPONSE, kps), np.float32, len(kps))
         H, W = gray.shape
         gx, gy = max(1, W // p.cell), max(1, H // p.cell)
         cell = (np.minimum((xy[:, 1] * gy / H).astype(int), gy - 1) * gx
@@ -91,12 +95,12 @@ class ORBExtractor:
         # round robin over cells: every cell's best corner, then every cell's second best, ...
         key = rank * 1e9 - resp
         pick = np.argsort(key)[:p.n_features]
-        kps = [kps[i] for i in np.sort(pick)]
+        kps = [kps[i] for i in np.sort(pick).tolist()]
         kps, desc = self.orb.compute(gray, kps)
         if desc is None or not kps:
             return Features.empty()
         return Features(cv2.KeyPoint_convert(kps).astype(np.float32),
-                        np.fromiter((k.octave for k in kps), np.int32, len(kps)), desc)
+                        np.fromiter(map(_OCTAVE, kps), np.int32, len(kps)), desc)
 
 
 @njit(cache=True, nogil=True)

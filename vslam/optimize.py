@@ -192,8 +192,9 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
     more than max turn is done again with a weak prior of those sigmas on the free poses.
     ``relative_tol``: LM stops when an iteration lowers the error by less than this fraction.
     ``lambda_min``: the smallest damping LM may use (0 = GTSAM's default).
-    ``ordering``: "points_first" (points eliminated first, then poses: the Schur complement)
-    or a GTSAM ordering type ("METIS", "COLAMD").
+    ``ordering``: "points_first" (points eliminated first, then poses: the Schur complement),
+    "points_first_colamd" (the same, the poses in a fill-reducing COLAMD order: for a long
+    chain of keyframes with loops) or a GTSAM ordering type ("METIS", "COLAMD").
     ``diagonal_damping``: LM damps with λ·diag(JᵀJ) (Marquardt's scaling) instead of λ·I;
     ``lambda_initial``: its first λ (GTSAM's default 1e-5).
     Touches nothing but ``prob`` (GTSAM holds the GIL while it optimises: in a thread it
@@ -261,6 +262,10 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
         params.setOrdering(order)
         # sequential elimination: with this ordering (a clique per point, then the poses)
         # it is ~12 % faster than multifrontal, same result (KITTI seq1_51's local BAs)
+        params.setLinearSolverType("SEQUENTIAL_CHOLESKY")
+    elif ordering == "points_first_colamd":  # points, then the poses in COLAMD's order
+        params.setOrdering(gtsam.Ordering.ColamdConstrainedLastNonlinearFactorGraph(
+            graph, [x0 + k for k in sorted(prob.poses)], False))
         params.setLinearSolverType("SEQUENTIAL_CHOLESKY")
     else:
         params.setOrderingType(ordering)

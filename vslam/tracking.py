@@ -708,7 +708,11 @@ class Tracker:
         # iteration's first or second try is taken (3 iterations, 38 s, -> 2.4e5)
         res = solve_ba(prob, self.cam, self.inv_sigma2, self.p.global_ba_iterations,
                        relative_tol=self.p.global_ba_relative_tol,
-                       ordering="METIS",  # a long chain of poses: sparse, unlike a window
+                       # a long chain of poses with loops: points first, then the poses in
+                       # COLAMD's order. Same solution as METIS (to 1e-14), measured on the
+                       # final global BAs: living room 3 laps 4.09 -> 2.25 s, corridor 3 laps
+                       # (497 keyframes, 540k observations) 36.3 -> 29.3 s
+                       ordering="points_first_colamd",
                        diagonal_damping=True, lambda_initial=1e-3)
         if res is None or prob.iterations == 0:  # no step taken: leave the map as it is
             return dict(done=False, reason="no Levenberg-Marquardt step",
