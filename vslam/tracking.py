@@ -130,6 +130,10 @@ class TrackerParams:
     # keyframe ATE after round 1 / 2 / 3: 0.0254 / 0.0208 / 0.0194 m (10, 8, 5 iterations);
     # all frames, 2 rounds: 0.0201 m, 3 rounds: 0.0175 m (one run each; ~8 s more at the end)
     global_ba_max_depth_baselines: float = 1000.0  # points further away are left out of it
+    global_ba_lambda_min: float = 1e-4  # its LM damping never goes lower: steps at 1e-5-1e-6
+    # were rejected again and again (model fidelity -5 to -56), each try a full solve.
+    # Round 1 of the corridor's (3 laps, 540k observations): 0 / 1e-4: 158 / 132 s, final
+    # error 272.0k / 266.4k; living room 3 laps: 2.9 / 2.0 s, 21242 / 21247
     loop: object = None  # LoopParams (None = defaults)
     mapping_after_frames: int = 1  # local BA solved in the helper process (vslam.worker),
     # beside tracking, and applied just before this many more frames are tracked (once
@@ -713,7 +717,8 @@ class Tracker:
                        # final global BAs: living room 3 laps 4.09 -> 2.25 s, corridor 3 laps
                        # (497 keyframes, 540k observations) 36.3 -> 29.3 s
                        ordering="points_first_colamd",
-                       diagonal_damping=True, lambda_initial=1e-3)
+                       diagonal_damping=True, lambda_initial=1e-3,
+                       lambda_min=self.p.global_ba_lambda_min)
         if res is None or prob.iterations == 0:  # no step taken: leave the map as it is
             return dict(done=False, reason="no Levenberg-Marquardt step",
                         seconds=time.perf_counter() - t0)
