@@ -211,7 +211,9 @@ class Tracker:
         """Start a frame's features (both images' ORB, stereo matching) in a background
         thread and return the future to pass to :meth:`track`. They never read the map, so
         the next frame's are made while this one is tracked (OpenCV and the numba kernels
-        release the GIL); the result is the one :meth:`track` makes itself."""
+        release the GIL); the result is the one :meth:`track` makes itself. Hand every
+        future to :meth:`track`, in order, and do not call it without one meanwhile: the
+        extractors are used by one thread at a time."""
         return self._ahead.submit(self._frame_features, left, right)
 
     def _new_keyframe(self, frame_idx, ts, T_wc, fl, ur, depth, point_ids, all_close=False):
