@@ -193,13 +193,13 @@ class Tracker:
         self.last_observations = None  # the last tracked frame's inliers (see refit_frame)
 
     # -----------------------------------------------------------------------------------------
-    def _frame_features(self, left, right, job=None, fl=None):
+    def _frame_features(self, left, right, fl=None):
         """Left features (``fl`` where already extracted; else extracted while the right
         image's are, in a thread), the right image's x per feature and the stereo depth."""
         if fl is not None:
             fr = self._extract_right(right)
         else:
-            job = job or self._pool.submit(self._extract_right, right)
+            job = self._pool.submit(self._extract_right, right)
             fl = self.extract(left)
             fr = job.result()
         ur, depth = stereo_match(fl, fr, left, right, self.cam.bf, self.extract.scales,

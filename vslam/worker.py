@@ -138,5 +138,6 @@ def _serve(inp, out) -> None:
         out.write(_pack(res))
         out.flush()
 
+
 if __name__ == "__main__":
     main()
