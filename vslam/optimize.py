@@ -135,7 +135,7 @@ def drop_gross_outliers(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
                                      inv_sigma2_levels[prob.level[o]], cam)
         keep[o] = ((chi2 <= factor * np.where(st, CHI2_STEREO, CHI2_MONO))
                    & (P @ Tcw[2, :3] + Tcw[2, 3] <= max_depth))
-    return _keep_observations(prob, keep & _held_points(prob, keep, min_parallax_deg)[prob.pid])
+    return _keep_observations(prob, keep & _held_points(prob, keep, min_parallax_deg))
 
 
 def drop_weak_points(prob: BAProblem, min_parallax_deg: float = 1.0) -> BAProblem:
@@ -144,27 +144,28 @@ def drop_weak_points(prob: BAProblem, min_parallax_deg: float = 1.0) -> BAProble
     out to kilometres and leave the system indeterminate; LM rejects try after try on them).
     Keyframes left without observations go too."""
     keep = np.ones(len(prob.kf), bool)
-    return _keep_observations(prob, _held_points(prob, keep, min_parallax_deg)[prob.pid])
+    return _keep_observations(prob, _held_points(prob, keep, min_parallax_deg))
 
 
 def _held_points(prob: BAProblem, keep: np.ndarray, min_parallax_deg: float) -> np.ndarray:
-    """Per point id: whether the ``keep`` observations fix it (two or more, and a stereo one
-    or monocular rays at least ``min_parallax_deg`` apart)."""
-    n = int(prob.pid.max()) + 1
-    where = np.searchsorted(prob.points, prob.pid)
-    centres = np.stack([prob.poses[k][:3, 3] for k in prob.kf.tolist()])
-    ray = prob.xyz[where] - centres
+    """Per observation: whether the ``keep`` observations fix its point (two or more, and a
+    stereo one or monocular rays at least ``min_parallax_deg`` apart)."""
+    n = len(prob.points)
+    where = np.searchsorted(prob.points, prob.pid)  # (per point of the problem, not per id:
+    ids = np.array(sorted(prob.poses))  # the map's ids run to the hundred thousands)
+    centres = np.stack([prob.poses[k][:3, 3] for k in ids.tolist()])
+    ray = prob.xyz[where] - centres[np.searchsorted(ids, prob.kf)]
     ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-12)
+    w = where[keep]
     mean = np.zeros((n, 3))
-    np.add.at(mean, prob.pid[keep], ray[keep])
+    np.add.at(mean, w, ray[keep])
     mean /= np.maximum(np.linalg.norm(mean, axis=1, keepdims=True), 1e-12)
     spread = np.zeros(n)
-    np.maximum.at(spread, prob.pid[keep], np.arccos(np.clip(
-        (ray[keep] * mean[prob.pid[keep]]).sum(1), -1.0, 1.0)))
+    np.maximum.at(spread, w, np.arccos(np.clip((ray[keep] * mean[w]).sum(1), -1.0, 1.0)))
     stereo = np.zeros(n, bool)
-    stereo[prob.pid[keep & (prob.ur >= 0)]] = True
-    count = np.bincount(prob.pid[keep], minlength=n)
-    return (count >= 2) & (stereo | (2 * spread >= np.radians(min_parallax_deg)))
+    stereo[where[keep & (prob.ur >= 0)]] = True
+    count = np.bincount(w, minlength=n)
+    return ((count >= 2) & (stereo | (2 * spread >= np.radians(min_parallax_deg))))[where]
 
 
 def _keep_observations(prob: BAProblem, keep: np.ndarray) -> BAProblem:
