@@ -11,14 +11,16 @@ given segment lengths. Speed is whole-run wall time per frame for us (loading, t
 final global BA and refits) against ORB-SLAM3's median per-frame ``vo_ms`` (its tracking call;
 its mapping threads run beside it) — quoted as a ratio; also against ORB-SLAM3's frame loop
 (mean image reading + tracking call per frame; its shutdown not counted), and both systems'
-median and mean tracking calls.
+median and mean tracking calls. Every run is a process of its own, so each one's peak RSS is its
+own: ours (and its GTSAM helper's), with the growth from the start of its frame loop (libraries
+and compiled kernels loaded) scaled to 1000 frames, and ORB-SLAM3's.
 """
 from __future__ import annotations
 
 import argparse
 import csv
 import json
-import resource
+import os
 import subprocess
 import sys
 import tempfile
@@ -63,12 +65,24 @@ def lap1_frames(seq_dir: Path):
 
 
 def run_ours(seq_dir: Path, lengths, loops: bool, max_frames=None):
+    """Our mapper on ``seq_dir`` in a process of its own (see :func:`_run_ours_here`)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "ours.json"
+        rc, _ = _wait([sys.executable, str(Path(__file__).resolve()), str(seq_dir), "--one",
+                       "--one-json", str(out), "--lengths", ",".join(map(str, lengths)),
+                       *(["--one-loops"] if loops else []),
+                       *(["--one-max-frames", str(max_frames)] if max_frames else [])])
+        if rc != 0 or not out.is_file():
+            raise RuntimeError(f"our run on {seq_dir} failed (exit status {rc})")
+        return json.loads(out.read_text())
+
+
+def _run_ours_here(seq_dir: Path, lengths, loops: bool, max_frames=None):
     from vslam.io import open_sequence
     from vslam.io.trajectory import read_tum
     from vslam.slam import run_map
     from vslam.tracking import TrackerParams
     seq = open_sequence(seq_dir)
-    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     with tempfile.TemporaryDirectory() as tmp:
         s = run_map(seq, Path(tmp) / "out", TrackerParams(loop_closing=loops),
                     max_frames=max_frames, progress=False)
@@ -84,9 +98,32 @@ def run_ours(seq_dir: Path, lengths, loops: bool, max_frames=None):
                track_ms_mean=float(track.mean()), lost=s["lost_frames"], keyframes=s["keyframes"],
                frames=s["frames"], peak_rss_mb=s["peak_rss_mb"],
                helper_peak_rss_mb=s.get("helper_peak_rss_mb"),
-               rss_growth_mb_per_1000_frames=max(s["peak_rss_mb"] - rss_before, 0.0) * 1000
-               / max(s["frames"], 1))
+               rss_growth_mb_per_1000_frames=max(s["peak_rss_mb"] - s["rss_at_start_mb"], 0.0)
+               * 1000 / max(s["frames"], 1))
     return res
+
+
+def _wait(cmd, timeout=3600):
+    """Run ``cmd`` (its output to a scratch file, shown only on failure); returns (exit
+    status, the process's own peak RSS in MB, from its rusage)."""
+    with tempfile.TemporaryFile() as log:
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        t_end = time.monotonic() + timeout
+        while True:
+            pid, status, ru = os.wait4(proc.pid, os.WNOHANG)
+            if pid:
+                break
+            if time.monotonic() > t_end:
+                proc.kill()
+                os.wait4(proc.pid, 0)
+                proc.returncode = -9
+                raise subprocess.TimeoutExpired(cmd, timeout)
+            time.sleep(0.05)
+        proc.returncode = rc = os.waitstatus_to_exitcode(status)
+        if rc != 0:
+            log.seek(0)
+            sys.stderr.write(log.read()[-3000:].decode(errors="replace"))
+    return rc, ru.ru_maxrss / 1024
 
 
 def run_orb3(seq_dir: Path, py: str, vocab: str, lengths):
@@ -96,9 +133,10 @@ def run_orb3(seq_dir: Path, py: str, vocab: str, lengths):
     with tempfile.TemporaryDirectory() as tmp:
         out, times = Path(tmp) / "orb3.txt", Path(tmp) / "orb3_times.csv"
         t0 = time.perf_counter()
-        subprocess.run([py, str(PEER), str(seq_dir), str(out), str(times), "--vocab", vocab],
-                       check=True, capture_output=True, timeout=3600)
+        rc, peak = _wait([py, str(PEER), str(seq_dir), str(out), str(times), "--vocab", vocab])
         wall = time.perf_counter() - t0
+        if rc != 0:
+            raise subprocess.CalledProcessError(rc, PEER.name)
         est = read_kitti(out, timestamps=seq.timestamps[:sum(1 for _ in open(out))])
         with open(times) as f:
             rows = list(csv.DictReader(f))
@@ -112,7 +150,8 @@ def run_orb3(seq_dir: Path, py: str, vocab: str, lengths):
     # loop_ms_per_frame: its frame loop's wall time per frame (image reading + tracking calls;
     # shutdown and the vocabulary load not counted), the closest to our whole-run figure
     res.update(ms_per_frame=float(np.median(vo)), track_ms_mean=float(vo.mean()),
-               loop_ms_per_frame=float((vo + io).mean()), wall_s=wall, frames=len(vo))
+               loop_ms_per_frame=float((vo + io).mean()), wall_s=wall, frames=len(vo),
+               peak_rss_mb=peak)
     return res
 
 
@@ -126,7 +165,17 @@ def main(argv=None) -> int:
     p.add_argument("--modes", default="full,odometry",
                    help="ours as `vslam map` runs it (full: loop closing on) and/or with loop "
                         "closing off (odometry)")
+    p.add_argument("--one", action="store_true", help=argparse.SUPPRESS)  # (one run of ours,
+    p.add_argument("--one-json", help=argparse.SUPPRESS)  # in a process of its own: run_ours)
+    p.add_argument("--one-loops", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--one-max-frames", type=int, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
+    if args.one:
+        from vslam.fileio import write_json
+        write_json(Path(args.one_json), _run_ours_here(
+            Path(args.sequences[0]), [float(x) for x in args.lengths.split(",")], args.one_loops,
+            args.one_max_frames))
+        return 0
     modes = args.modes.split(",")
     if not set(modes) <= set(OURS):
         p.error(f"--modes: choose from {', '.join(OURS)}")
@@ -148,7 +197,7 @@ def main(argv=None) -> int:
                         row[name]["ms_per_frame"] / row["orbslam3"]["ms_per_frame"])
                     row[f"speed_ratio_{name}_over_orb3_loop"] = (
                         row[name]["ms_per_frame"] / row["orbslam3"]["loop_ms_per_frame"])
-            except (subprocess.SubprocessError, OSError) as e:
+            except (subprocess.SubprocessError, OSError, ValueError) as e:
                 row["orbslam3"] = dict(error=str(e)[:300])
         rows.append(row)
     print(f"{'sequence':<32} {'system':<13} {'ATE m':>7} {'t_err %':>8} {'r_err d/m':>10} "
@@ -173,9 +222,11 @@ def main(argv=None) -> int:
             m = r.get(name) or {}
             if "peak_rss_mb" in m:
                 helper = m.get("helper_peak_rss_mb")
+                growth = m.get("rss_growth_mb_per_1000_frames")
                 print(f"{'':<32} memory {name}: peak RSS {m['peak_rss_mb']:.0f} MB"
                       + (f" (+ helper process {helper:.0f} MB)" if helper else "")
-                      + f", growth {m['rss_growth_mb_per_1000_frames']:.0f} MB per 1000 frames")
+                      + (f", growth {growth:.0f} MB per 1000 frames (from the frame loop's "
+                         f"start, over {m['frames']} frames)" if growth is not None else ""))
         for name in SYSTEMS:
             m = r.get(name) or {}
             if "track_ms_median" in m or "loop_ms_per_frame" in m:

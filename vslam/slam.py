@@ -44,6 +44,9 @@ def _run(seq, tracker, startup, out, max_frames, force, progress) -> dict:
         from tqdm import tqdm
         bar = tqdm(total=n, desc="map", unit="frame", mininterval=0.5, disable=None)
     t_start = time.perf_counter()
+    # peak RSS so far: libraries, compiled kernels, the helper started (memory growth is
+    # measured from here)
+    rss_start = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     frames = seq.prefetch(range(n), depth=False)
     # one frame ahead: the next frame's features are made while this one is tracked
     nxt = next(frames, None)
@@ -120,6 +123,7 @@ def _run(seq, tracker, startup, out, max_frames, force, progress) -> dict:
                    wall_s=wall,
                    ms_per_frame=1000 * wall / max(n, 1),
                    peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                   rss_at_start_mb=rss_start,
                    # the helper processes' (GTSAM solves), once they have exited: the largest
                    helper_peak_rss_mb=resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
                    / 1024)
