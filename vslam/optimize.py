@@ -150,9 +150,10 @@ def drop_weak_points(prob: BAProblem, min_parallax_deg: float = 1.0) -> BAProble
 def _held_points(prob: BAProblem, keep: np.ndarray, min_parallax_deg: float) -> np.ndarray:
     """Per observation: whether the ``keep`` observations fix its point (two or more, and a
     stereo one or monocular rays at least ``min_parallax_deg`` apart)."""
+    # arrays per point of the problem, not per map point id (ids run to hundreds of thousands)
     n = len(prob.points)
-    where = np.searchsorted(prob.points, prob.pid)  # (per point of the problem, not per id:
-    ids = np.array(sorted(prob.poses))  # the map's ids run to the hundred thousands)
+    where = np.searchsorted(prob.points, prob.pid)
+    ids = np.array(sorted(prob.poses))
     centres = np.stack([prob.poses[k][:3, 3] for k in ids.tolist()])
     ray = prob.xyz[where] - centres[np.searchsorted(ids, prob.kf)]
     ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-12)
