@@ -606,6 +606,29 @@ def test_map_frame_from_ground_truth_that_starts_late():
     assert np.allclose(np.array(_map_in_world(seq, kfs)), A, atol=1e-9)
 
 
+def test_a_path_too_short_gets_no_segment_errors(tmp_path):
+    """A camera that hardly moves (EuRoC V1_01's first seconds: 6 mm) gets ATE but no KITTI
+    t_err, which would be a percentage of millimetres; a path of a few metres gets both."""
+    from vslam.io.trajectory import Trajectory
+    from vslam.slam import evaluate_against
+    stamps = np.arange(60) * 0.05
+
+    def path(step):  # a quarter circle of 60 steps (Umeyama wants points off a line)
+        r, a = step * 60 / (np.pi / 2), np.linspace(0, np.pi / 2, 60)
+        return Trajectory(stamps, np.stack([make_pose(np.eye(3), [r * np.sin(t), r * np.cos(t), 0])
+                                            for t in a]))
+    for step, segments in ((1e-4, False), (0.1, True)):
+        gt = path(step)
+        est = Trajectory(stamps, gt.poses.copy())
+        est.poses[:, 2, 3] += 0.002 * np.arange(60) * step / 0.1  # drifting upwards
+        m = evaluate_against(est, gt, tmp_path)
+        assert m["ate_se3"]["rmse"] >= 0
+        if segments:
+            assert m["kitti"]["t_err_percent"] > 0 and m["kitti"]["lengths"]
+        else:
+            assert m["kitti"]["t_err_percent"] is None and "too short" in m["kitti"]["note"]
+
+
 def test_fusion_merges_duplicates_and_adds_observations():
     """``Tracker.fuse_points`` (ORB-SLAM's fuse, used when a loop joins two places): projected
     into a keyframe, a point takes a free feature that shows it (one more observation) and

@@ -87,8 +87,11 @@ def cmd_map(args) -> int:
           f"peak RSS {s['peak_rss_mb']:.0f} MB")
     m = s.get("metrics")
     if m:
-        print(f"ATE (SE3) {m['ate_se3']['rmse']:.4f} m; KITTI t_err {m['kitti']['t_err_percent']:.3f} %"
-              f", r_err {m['kitti']['r_err_deg_per_m']:.5f} deg/m over {m['kitti']['lengths']} m")
+        k = m["kitti"]
+        print(f"ATE (SE3) {m['ate_se3']['rmse']:.4f} m; "
+              + (f"KITTI t_err {k['t_err_percent']:.3f} %, r_err {k['r_err_deg_per_m']:.5f} deg/m "
+                 f"over {', '.join(f'{L:g}' for L in k['lengths'])} m segments"
+                 if k["t_err_percent"] is not None else f"no KITTI t_err: {k['note']}"))
     print(f"wrote {args.out}/ (trajectory.tum, trajectory.kitti, keyframes.tum, saved.map, "
           f"points.ply, stats.json, metrics.json)")
     return 0

@@ -175,16 +175,24 @@ def _map_in_world(seq, kfs):
     return (seq.T_world_gt @ A).tolist()
 
 
+MIN_SEGMENT_PATH_M = 1.0  # a ground-truth path shorter than this gets no KITTI segment errors
+
+
 def evaluate_against(est: Trajectory, gt: Trajectory, outdir: Path) -> dict:
     from . import metrics as M
     from .plotting import plot_trajectory_errors
     ate, aligned, ref = M.ate(est, gt, "se3")
     ate_none, _, _ = M.ate(est, gt, "none")
     total = ref.path_length()
-    lengths = [L for L in (10, 20, 30, 40, 50) if L < total] or [max(total / 2, 1e-3)]
-    if total > 800:
-        lengths = list(M.KITTI_LENGTHS)
-    kit = M.kitti_odometry(est, gt, lengths=lengths, step=1 if len(gt) < 500 else 10)
+    if total < MIN_SEGMENT_PATH_M:  # (a hovering camera: percent of a few millimetres)
+        kit = dict(t_err_percent=None, r_err_deg_per_m=None, segments=0, lengths=[],
+                   note=f"ground-truth path {total:.3f} m, under {MIN_SEGMENT_PATH_M:g} m: "
+                        f"too short for segment errors")
+    else:
+        lengths = [L for L in (10, 20, 30, 40, 50) if L < total] or [round(total / 2, 3)]
+        if total > 800:
+            lengths = list(M.KITTI_LENGTHS)
+        kit = M.kitti_odometry(est, gt, lengths=lengths, step=1 if len(gt) < 500 else 10)
     rpe = M.rpe(est, gt, 1, "frames", "trans")
     plot_trajectory_errors(outdir / "trajectory.png", ref.positions, aligned.positions,
                            ate.errors, ref.distances(),
