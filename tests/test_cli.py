@@ -52,6 +52,23 @@ def test_errors_are_one_line(tmp_path, capsys):
     assert (tmp_path / "full" / "keep.txt").read_text() == "x"
 
 
+def test_counts_under_their_minimum_are_one_line_errors(tiny_render, tmp_path, capsys):
+    """``--max-frames 0`` and the like: a one-line error and exit status 2 before any work (they
+    used to end in a traceback once the frame loop had produced nothing), and no output."""
+    seq, poses, out = str(tiny_render), str(tiny_render / "poses.txt"), str(tmp_path / "o")
+    for argv, option in ((["synth", "--out", out, "--max-frames", "0"], "--max-frames"),
+                         (["map", seq, "--out", out, "--max-frames", "0"], "--max-frames"),
+                         (["depth", seq, "--out", out, "--max-frames", "0"], "--max-frames"),
+                         (["relocalize", seq, "--map", out, "--out", out, "--start", "-1"],
+                          "--start"),
+                         (["eval", poses, poses, "--out", out, "--kitti-step", "0"],
+                          "--kitti-step")):
+        rc = vslam_main(argv)
+        err = capsys.readouterr().err
+        assert rc == 2 and err.count("\n") == 1 and f"{option} must be at least" in err, argv
+        assert not (tmp_path / "o").exists()
+
+
 def test_synth_command_writes_a_sequence(tmp_path, capsys):
     out = tmp_path / "seq"
     rc = vslam_main(["synth", "--out", str(out), "--world", "corridor", "--width", "64",

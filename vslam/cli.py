@@ -10,6 +10,12 @@ from .errors import VslamError
 
 
 # ---------------------------------------------------------------------------------------------
+def _at_least(value, option: str, minimum: int) -> None:
+    """A one-line error for a whole-number option under its minimum (None: not given)."""
+    if value is not None and value < minimum:
+        raise VslamError(f"{option} must be at least {minimum}")
+
+
 def cmd_synth(args) -> int:
     from .synth import SynthOptions, render_sequence
     opts = SynthOptions(world=args.world, laps=args.laps, seed=args.seed,
@@ -19,8 +25,8 @@ def cmd_synth(args) -> int:
                         lighting_change=not args.no_lighting_change,
                         moved_objects=not args.no_moved_objects, doors=not args.no_doors,
                         noise=args.noise, kitti=args.kitti, nthreads=args.threads)
-    if args.laps < 1:
-        raise VslamError("--laps must be at least 1")
+    _at_least(args.laps, "--laps", 1)
+    _at_least(args.max_frames, "--max-frames", 1)
     if args.fps <= 0 or args.speed <= 0:
         raise VslamError("--fps and --speed must be positive")
     res = render_sequence(args.out, opts, force=args.force, progress=not args.quiet)
@@ -34,6 +40,7 @@ def cmd_eval(args) -> int:
     from .fileio import write_json
     from .io.trajectory import read_trajectory
     from .plotting import plot_trajectory_errors
+    _at_least(args.kitti_step, "--kitti-step", 1)
     est = read_trajectory(args.est, args.format)
     ref = read_trajectory(args.gt, args.gt_format or args.format)
     res, aligned, ref_m = metrics.ate(est, ref, args.align, args.max_diff)
@@ -76,8 +83,8 @@ def cmd_map(args) -> int:
     from .io.sequence import open_sequence
     from .slam import run_map
     from .tracking import TrackerParams
-    if args.features < 100:
-        raise VslamError("--features must be at least 100")
+    _at_least(args.features, "--features", 100)
+    _at_least(args.max_frames, "--max-frames", 1)
     seq = open_sequence(args.seq, settings=args.settings)
     s = run_map(seq, args.out, TrackerParams(n_features=args.features,
                                              loop_closing=not args.no_loops),
@@ -103,6 +110,7 @@ def cmd_depth(args) -> int:
     from .stereo import StereoParams
     if args.num_disparities % 16 or args.num_disparities <= 0:
         raise VslamError("--num-disparities must be a positive multiple of 16")
+    _at_least(args.max_frames, "--max-frames", 1)
     seq = open_sequence(args.seq, settings=args.settings)
     p = StereoParams(num_disparities=args.num_disparities, block_size=args.block_size,
                      wls=args.wls, min_depth=args.min_depth, max_depth=args.max_depth)
@@ -123,8 +131,7 @@ def cmd_depth(args) -> int:
 
 def cmd_posegraph(args) -> int:
     from .posegraph import run_posegraph
-    if args.max_iterations < 1:
-        raise VslamError("--max-iterations must be at least 1")
+    _at_least(args.max_iterations, "--max-iterations", 1)
     r = run_posegraph(args.file, args.out, args.init, args.max_iterations, args.force)
     print(f"{r['poses']} poses, {r['edges']} edges ({r['dim']}D), init {r['init']}: "
           f"SE-Sync F {r['initial_F']:.6g} -> {r['F']:.6g}; GTSAM error "
@@ -137,6 +144,8 @@ def cmd_posegraph(args) -> int:
 def cmd_relocalize(args) -> int:
     from .io.sequence import open_sequence
     from .relocalize import RelocParams, run_relocalize
+    _at_least(args.start, "--start", 0)
+    _at_least(args.max_frames, "--max-frames", 1)
     seq = open_sequence(args.seq, settings=args.settings)
     s = run_relocalize(args.map, seq, args.out, mono=args.mono,
                        allow_other_camera=args.allow_other_camera, reverse=args.reverse,
