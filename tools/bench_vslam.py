@@ -12,8 +12,9 @@ final global BA and refits) against ORB-SLAM3's median per-frame ``vo_ms`` (its 
 its mapping threads run beside it) — quoted as a ratio; also against ORB-SLAM3's frame loop
 (mean image reading + tracking call per frame; its shutdown not counted), and both systems'
 median and mean tracking calls. Every run is a process of its own, so each one's peak RSS is its
-own: ours (and its GTSAM helper's), with the growth from the start of its frame loop (libraries
-and compiled kernels loaded) scaled to 1000 frames, and ORB-SLAM3's.
+own: ours (and its GTSAM helper's) and ORB-SLAM3's. Ours is also given for the frame loop alone
+(before the final global BA, whose whole-map problem is a passing peak of its own), with its
+growth from the loop's start (libraries and compiled kernels loaded) scaled to 1000 frames.
 """
 from __future__ import annotations
 
@@ -98,7 +99,9 @@ def _run_ours_here(seq_dir: Path, lengths, loops: bool, max_frames=None):
                track_ms_mean=float(track.mean()), lost=s["lost_frames"], keyframes=s["keyframes"],
                frames=s["frames"], peak_rss_mb=s["peak_rss_mb"],
                helper_peak_rss_mb=s.get("helper_peak_rss_mb"),
-               rss_growth_mb_per_1000_frames=max(s["peak_rss_mb"] - s["rss_at_start_mb"], 0.0)
+               frame_loop_peak_rss_mb=s["rss_frame_loop_peak_mb"],
+               rss_growth_mb_per_1000_frames=max(
+                   s["rss_frame_loop_peak_mb"] - s["rss_at_start_mb"], 0.0)
                * 1000 / max(s["frames"], 1))
     return res
 
@@ -223,10 +226,12 @@ def main(argv=None) -> int:
             if "peak_rss_mb" in m:
                 helper = m.get("helper_peak_rss_mb")
                 growth = m.get("rss_growth_mb_per_1000_frames")
+                loop = m.get("frame_loop_peak_rss_mb")
                 print(f"{'':<32} memory {name}: peak RSS {m['peak_rss_mb']:.0f} MB"
                       + (f" (+ helper process {helper:.0f} MB)" if helper else "")
-                      + (f", growth {growth:.0f} MB per 1000 frames (from the frame loop's "
-                         f"start, over {m['frames']} frames)" if growth is not None else ""))
+                      + (f"; frame loop {loop:.0f} MB, growing {growth:.0f} MB per 1000 frames "
+                         f"over its {m['frames']} frames (the rest: the final global BA)"
+                         if growth is not None and loop is not None else ""))
         for name in SYSTEMS:
             m = r.get(name) or {}
             if "track_ms_median" in m or "loop_ms_per_frame" in m:

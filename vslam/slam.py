@@ -69,6 +69,9 @@ def _run(seq, tracker, startup, out, max_frames, force, progress) -> dict:
         if bar is not None:
             bar.update(1)
             bar.set_postfix(state=info["state"], kf=len(kfs), pts=int(tracker.map.alive.sum()))
+    # peak RSS of the frame loop itself, before the final global BA (its GTSAM problem over
+    # the whole map is a passing peak of its own)
+    rss_loop = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     tracker.finish()
     if bar is not None:
         bar.close()
@@ -123,7 +126,7 @@ def _run(seq, tracker, startup, out, max_frames, force, progress) -> dict:
                    wall_s=wall,
                    ms_per_frame=1000 * wall / max(n, 1),
                    peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-                   rss_at_start_mb=rss_start,
+                   rss_at_start_mb=rss_start, rss_frame_loop_peak_mb=rss_loop,
                    # the helper processes' (GTSAM solves), once they have exited: the largest
                    helper_peak_rss_mb=resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
                    / 1024)
