@@ -60,6 +60,7 @@ def test_counts_under_their_minimum_are_one_line_errors(tiny_render, tmp_path, c
     for argv, option in ((["synth", "--out", out, "--max-frames", "0"], "--max-frames"),
                          (["map", seq, "--out", out, "--max-frames", "0"], "--max-frames"),
                          (["depth", seq, "--out", out, "--max-frames", "0"], "--max-frames"),
+                         (["depth", seq, "--out", out, "--every", "0"], "--every"),
                          (["relocalize", seq, "--map", out, "--out", out, "--start", "-1"],
                           "--start"),
                          (["eval", poses, poses, "--out", out, "--kitti-step", "0"],
@@ -82,6 +83,7 @@ def test_library_counts_under_their_minimum_raise(tiny_render, tmp_path):
     seq, out = open_sequence(tiny_render), tmp_path / "o"
     for call in (lambda: run_map(seq, out, max_frames=0, progress=False),
                  lambda: run_depth(seq, out, max_frames=0, progress=False),
+                 lambda: run_depth(seq, out, every=0, progress=False),
                  lambda: run_relocalize(tmp_path / "no.map", seq, out, max_frames=0,
                                         progress=False),
                  lambda: render_sequence(out, SynthOptions(max_frames=0), progress=False),

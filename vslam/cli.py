@@ -109,6 +109,7 @@ def cmd_depth(args) -> int:
     from .stereo import StereoParams
     if args.num_disparities % 16 or args.num_disparities <= 0:
         raise VslamError("--num-disparities must be a positive multiple of 16")
+    _at_least(args.every, "--every", 1)
     _at_least(args.max_frames, "--max-frames", 1)
     seq = open_sequence(args.seq, settings=args.settings)
     p = StereoParams(num_disparities=args.num_disparities, block_size=args.block_size,

@@ -40,8 +40,7 @@ def run_depth(seq, out, fill: bool = True, every: int = 1, max_frames: int | Non
               params: StereoParams | None = None, previews: int = 4, force: bool = False,
               progress: bool = True) -> dict:
     params = params or StereoParams()
-    if every < 1:
-        raise SequenceError("--every must be at least 1")
+    require_at_least(every, "every", 1)
     require_at_least(max_frames, "max_frames", 1)
     has_right = seq.has_right
     first = seq[0]
