@@ -68,7 +68,8 @@ def test_stereo_matching_against_rendered_depth(stretch):
 def test_stereo_matching_refuses_repeated_texture():
     """Book spines: stripes repeating every 24 px, the right image 8 px over. A match must beat
     every other candidate on its row by the ratio; without that (ratio 1), a third of the
-    matches land a period off."""
+    matches land a period off (the check for a copy further away is off here, to test the
+    ratio alone)."""
     import cv2
     rng = np.random.default_rng(0)
     H, W, period, d = 240, 320, 24, 8
@@ -84,7 +85,7 @@ def test_stereo_matching_refuses_repeated_texture():
     L, R = ex(left), ex(right)
 
     def gross(ratio):
-        ur, _ = stereo_match(L, R, left, right, 100.0, ex.scales, ratio=ratio)
+        ur, _ = stereo_match(L, R, left, right, 100.0, ex.scales, ratio=ratio, repeat_gap=None)
         m = ur >= 0
         return m.sum(), (np.abs(L.xy[m, 0] - ur[m] - d) > 2).mean()
 
@@ -132,6 +133,41 @@ def test_stereo_matching_refuses_occlusion_boundaries():
     assert (ur[part["edge"]] >= 0).mean() < 0.3
     ur_all, _ = stereo_match(L, R, left, right, 100.0, scales, max_half_spread=None)
     assert (ur_all[part["edge"]] >= 0).mean() > 0.8
+
+
+def test_stereo_matching_refuses_a_copy_of_repeated_texture():
+    """A poster hung in a row, every 100 px (the copies differ a little, as printed ones do),
+    the right image 12 px over, and the right-image corner of each left corner's true partner
+    not detected: only the next copy's corner (112 px) lies on the row, so it passes the
+    descriptor ratio test and the local SAD refinement. Some disparity far from the match fits
+    the left window better, and the match is refused; without that check every one lands a
+    period off. With the true partners detected, the matches are kept and right."""
+    import cv2
+    from vslam.features import Features
+    rng = np.random.default_rng(5)
+    H, W, P, d = 120, 360, 100, 12
+    tile = cv2.GaussianBlur(rng.uniform(0, 255, (H, P)).astype(np.float32), (0, 0), 1.2)
+    base = np.concatenate([tile + cv2.GaussianBlur(rng.normal(0, 30, (H, P)).astype(np.float32),
+                                                   (0, 0), 1.2) for _ in range(4)], 1)
+    left, right = base[:, 20:20 + W], base[:, 20 + d:20 + d + W]
+    left, right = (np.clip(im + rng.normal(0, 2, im.shape), 0, 255).astype(np.uint8)
+                   for im in (left, right))
+    xs, ys = np.meshgrid(np.arange(140, 340, 10, dtype=np.float32),
+                         np.arange(20, 100, 10, dtype=np.float32))
+    xy = np.stack([xs.ravel(), ys.ravel()], 1)
+    desc = rng.integers(0, 256, (len(xy), 32), dtype=np.uint8)
+    oct0 = np.zeros(len(xy), np.int32)
+    L = Features(xy, oct0, desc)
+    copy = Features(xy - np.array([d + P, 0], np.float32), oct0, desc)
+    scales = np.ones(8, np.float32)
+    ur, _ = stereo_match(L, copy, left, right, 100.0, scales)
+    assert (ur >= 0).mean() < 0.1
+    ur, _ = stereo_match(L, copy, left, right, 100.0, scales, repeat_gap=None)
+    m = ur >= 0
+    assert m.mean() > 0.8 and np.all(np.abs(xy[m, 0] - ur[m] - (d + P)) < 3)
+    true = Features(xy - np.array([d, 0], np.float32), oct0, desc)
+    ur, _ = stereo_match(L, true, left, right, 100.0, scales)
+    assert (ur >= 0).mean() > 0.9 and np.abs(xy[ur >= 0, 0] - ur[ur >= 0] - d).max() < 0.5
 
 
 def _scene(rng, n=400):

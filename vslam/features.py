@@ -229,6 +229,39 @@ def _sad_profile(left_img, right_img, xi, yi, xr, w, L):
 
 
 @njit(cache=True, nogil=True)
+def _fits_elsewhere(left_img, right_img, xi, yi, dmatch, cost, dmax, gap, w):
+    """For each match (left pixel xi, yi; integer disparity dmatch; SAD ``cost`` as
+    :func:`_sad_profile` computes it), whether some disparity 0 … dmax more than ``gap`` pixels
+    from dmatch has a lower SAD: the match is one copy of a repeated texture, and another
+    copy fits the left window better."""
+    n = xi.shape[0]
+    S = 2 * w + 1
+    out = np.zeros(n, np.bool_)
+    lp = np.empty((S, S), np.int32)
+    for i in range(n):
+        x, y = xi[i], yi[i]
+        cl = np.int32(left_img[y, x])
+        for a in range(S):
+            for b in range(S):
+                lp[a, b] = np.int32(left_img[y - w + a, x - w + b]) - cl
+        for D in range(0, min(dmax[i], x - w) + 1):
+            if abs(D - dmatch[i]) <= gap:
+                continue
+            c0 = x - D - w
+            cr = np.int32(right_img[y, x - D])
+            tot = 0
+            for a in range(S):
+                for b in range(S):
+                    tot += abs(lp[a, b] - np.int32(right_img[y - w + a, c0 + b]) + cr)
+                if tot >= cost[i]:
+                    break
+            if tot < cost[i]:
+                out[i] = True
+                break
+    return out
+
+
+@njit(cache=True, nogil=True)
 def window_matches(nb, nd, qur, qoct, qdesc, xy, octave, ur, taken, desc, scales, radius,
                    max_hamming, ratio):
     """For each projected point, the feature it matches in its window, or -1.
@@ -300,7 +333,8 @@ def warm_up() -> None:
 def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_img: np.ndarray,
                  bf: float, scales: np.ndarray, max_dist: int = 64, min_depth: float = 0.1,
                  max_cands: int = 48, ratio: float = 0.8,
-                 max_half_spread: int | None = 1) -> tuple[np.ndarray, np.ndarray]:
+                 max_half_spread: int | None = 1,
+                 repeat_gap: int | None = 44) -> tuple[np.ndarray, np.ndarray]:
     """Right-image x (``ur``) and depth for each left feature; -1 and 0 where unmatched.
 
     ``max_half_spread``: the four half windows (left, right, top and bottom 11×6 halves of the
@@ -308,7 +342,18 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
     no check). Where a window straddles an occlusion boundary the halves see different
     depths: such corners (T-junctions of a foreground edge over a background one) are no
     fixed 3D point; tracked as one, they slide and shrink the estimated motion (lap-1 scale
-    measured on rendered worlds: 1.2 % short in the living room, 2.1 % in the office)."""
+    measured on rendered worlds: 1.2 % short in the living room, 2.1 % in the office).
+
+    ``repeat_gap``: a match is dropped where some disparity more than this many pixels away
+    (within 0 … twice the match's, i.e. from half its depth to infinity) gives the left window
+    a lower SAD than the match itself (None: no check). On a repeated texture (tiles, a
+    poster hung in a grid, shelving) whose copy's corner is the only one on the row, because
+    the true partner's corner was not detected in the right image, the copy passes the
+    descriptor ratio test and the local refinement, one period off: on a rendered corridor,
+    18 % of one frame's stereo matches, all at +120 or +240 px (the tile period). The
+    default, four window widths, is well above the distances where a window resembles
+    nearby texture (KITTI: such rivals lie 5-38 px away, and the matches are kept) and below
+    the periods that fool the matcher."""
     n = len(left)
     ur = np.full(n, -1.0, np.float32)
     depth = np.zeros(n, np.float32)
@@ -357,6 +402,11 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
     cost = sad[r, kbest]
     if valid.any():
         valid &= cost <= 2.1 * np.median(cost[valid])
+    if repeat_gap is not None and valid.any():  # repeated texture (see the docstring)
+        v = np.flatnonzero(valid)
+        dm = xi[v] - (xr[v] + kbest[v] - L)
+        valid[v[_fits_elsewhere(left_img, right_img, xi[v], yi[v], dm, cost[v], 2 * dm + 2 * L,
+                                repeat_gap, w)]] = False
     if max_half_spread is not None:  # occlusion boundaries
         hb = halves.argmin(2)
         valid &= np.maximum(np.abs(hb[0] - hb[1]), np.abs(hb[2] - hb[3])) <= max_half_spread

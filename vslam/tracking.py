@@ -63,6 +63,12 @@ class TrackerParams:
     stereo_half_spread: int | None = 1  # occlusion-boundary check (features.stereo_match).
     # Lap-1 ATE off / 1 / 0 px: living room 0.041 / 0.043 / 0.017 m, office 0.175 / 0.098 /
     # 0.216, KITTI seq1_51 0.085 / 0.069 / 0.122
+    stereo_repeat_gap: int | None = 44  # a copy of repeated texture (features.stereo_match).
+    # ATE without loop closing, off / 44, mean of four runs (as is, and three with a random
+    # 1.2 % of stereo matches dropped: one run moves by ±20 % under any such perturbation):
+    # corridor (unseen, seed 9) lap 1 0.300 / 0.225 m (t_err 2.19 / 1.48 %, 226 / 169
+    # keyframes), office 0.134 / 0.106, living room 3 laps 0.081 / 0.076, KITTI seq1_51
+    # 0.0791 / 0.0796
     th_depth_baselines: float = 40.0  # "close" points: depth below this many baselines
     stereo_factor_baselines: float = 40.0  # local BA: observations further than this many
     # baselines are monocular factors: a fraction of a pixel of disparity error is a large
@@ -206,7 +212,8 @@ class Tracker:
             fr = job.result()
         ur, depth = stereo_match(fl, fr, left, right, self.cam.bf, self.extract.scales,
                                  ratio=self.p.stereo_ratio,
-                                 max_half_spread=self.p.stereo_half_spread)
+                                 max_half_spread=self.p.stereo_half_spread,
+                                 repeat_gap=self.p.stereo_repeat_gap)
         return fl, ur, depth
 
     def features_ahead(self, left, right) -> Future:
