@@ -644,8 +644,11 @@ def test_map_frame_from_ground_truth_that_starts_late():
 
 def test_a_path_too_short_gets_no_segment_errors(tmp_path):
     """A camera that hardly moves (EuRoC V1_01's first seconds: 6 mm) gets ATE but no KITTI
-    t_err, which would be a percentage of millimetres; a path of a few metres gets both."""
-    from vslam.io.trajectory import Trajectory
+    t_err, which would be a percentage of millimetres; a path of a few metres gets both.
+    ``vslam eval`` follows the same rules."""
+    import json
+    from vslam.cli import main as vslam_main
+    from vslam.io.trajectory import Trajectory, write_trajectory
     from vslam.slam import evaluate_against
     stamps = np.arange(60) * 0.05
 
@@ -663,6 +666,14 @@ def test_a_path_too_short_gets_no_segment_errors(tmp_path):
             assert m["kitti"]["t_err_percent"] > 0 and m["kitti"]["lengths"]
         else:
             assert m["kitti"]["t_err_percent"] is None and "too short" in m["kitti"]["note"]
+        # `vslam eval` on the same two trajectories picks the same segments: the same t_err
+        write_trajectory(est, tmp_path / "est.tum")
+        write_trajectory(gt, tmp_path / "gt.tum")
+        assert vslam_main(["eval", str(tmp_path / "est.tum"), str(tmp_path / "gt.tum"),
+                           "--out", str(tmp_path / f"eval{step}")]) == 0
+        e = json.loads((tmp_path / f"eval{step}" / "metrics.json").read_text())["kitti"]
+        for key in ("t_err_percent", "lengths", "segments"):
+            assert e[key] == pytest.approx(m["kitti"][key]), key
 
 
 def test_fusion_merges_duplicates_and_adds_observations():

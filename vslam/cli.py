@@ -49,15 +49,15 @@ def cmd_eval(args) -> int:
                  (f"RPE rot rmse [deg / {args.rpe_delta:g} {args.rpe_unit}]", rr.stats["rmse"])]
     except VslamError as e:
         out["rpe_trans"] = out["rpe_rot"] = dict(error=str(e))
-    lengths = [float(x) for x in args.kitti_lengths.split(",")] if args.kitti_lengths else None
-    kit = None
-    if lengths is None:  # (lengths given are used whatever the path)
-        total = ref_m.path_length()
+    total = ref_m.path_length()
+    lengths, step = metrics.default_segments(total, len(ref_m))
+    if args.kitti_lengths:  # lengths given are used whatever the path
+        lengths, kit = [float(x) for x in args.kitti_lengths.split(",")], None
+    else:
         kit = metrics.too_short_for_segments(total)
-        lengths = list(metrics.KITTI_LENGTHS) if total > 800 else \
-            [round(total * f / 8, 3) for f in range(1, 6)]
+    step = args.kitti_step or step
     if kit is None:
-        kit = metrics.kitti_odometry(est, ref, lengths, args.kitti_step, args.max_diff)
+        kit = metrics.kitti_odometry(est, ref, lengths, step, args.max_diff)
         rows += [("KITTI t_err [%]", kit["t_err_percent"]), ("KITTI r_err [deg/m]",
                                                              kit["r_err_deg_per_m"])]
     out["kitti"] = kit
@@ -271,9 +271,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--rpe-delta", type=float, default=1.0)
     e.add_argument("--rpe-unit", choices=["frames", "m"], default="frames")
     e.add_argument("--kitti-lengths", default=None,
-                   help="comma-separated segment lengths in m (default 100..800, or fractions "
-                   "of a shorter path)")
-    e.add_argument("--kitti-step", type=int, default=10)
+                   help="comma-separated segment lengths in m (default: 100..800 on a path "
+                   "over 800 m, else 10..50 as vslam map uses)")
+    e.add_argument("--kitti-step", type=int, default=None,
+                   help="segment start every N-th pose (default: 1 under 500 poses, else 10)")
     e.add_argument("--out", required=True, help="output folder")
     e.set_defaults(func=cmd_eval)
 

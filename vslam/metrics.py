@@ -17,6 +17,7 @@ from .geometry import inv_pose, rotation_angle
 from .io.trajectory import Trajectory
 
 KITTI_LENGTHS = (100, 200, 300, 400, 500, 600, 700, 800)
+SHORT_LENGTHS = (10, 20, 30, 40, 50)  # paths up to 800 m (rooms, buildings, seq1_51)
 MIN_SEGMENT_PATH_M = 1.0  # a ground-truth path shorter than this gets no default segment errors
 
 
@@ -28,6 +29,18 @@ def too_short_for_segments(path_m: float) -> dict | None:
     return dict(t_err_percent=None, r_err_deg_per_m=None, segments=0, lengths=[],
                 note=f"ground-truth path {path_m:.3f} m, under {MIN_SEGMENT_PATH_M:g} m: "
                      f"too short for segment errors")
+
+
+def default_segments(path_m: float, n_poses: int) -> tuple[list, int]:
+    """Segment lengths and start step for :func:`kitti_odometry` where none are asked for,
+    the same for ``vslam map`` and ``vslam eval``: KITTI's 100 … 800 m on paths over 800 m, else
+    those of 10 … 50 m the path is longer than (half the path on one under 10 m); every pose
+    a start on trajectories under 500 poses, every 10th (KITTI's devkit) on longer ones."""
+    if path_m > 800:
+        lengths = list(KITTI_LENGTHS)
+    else:
+        lengths = [L for L in SHORT_LENGTHS if L < path_m] or [round(path_m / 2, 3)]
+    return lengths, 1 if n_poses < 500 else 10
 
 
 def stats(errors: np.ndarray) -> dict:

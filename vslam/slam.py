@@ -187,10 +187,8 @@ def evaluate_against(est: Trajectory, gt: Trajectory, outdir: Path) -> dict:
     total = ref.path_length()
     kit = M.too_short_for_segments(total)
     if kit is None:
-        lengths = [L for L in (10, 20, 30, 40, 50) if L < total] or [round(total / 2, 3)]
-        if total > 800:
-            lengths = list(M.KITTI_LENGTHS)
-        kit = M.kitti_odometry(est, gt, lengths=lengths, step=1 if len(gt) < 500 else 10)
+        lengths, step = M.default_segments(total, len(gt))
+        kit = M.kitti_odometry(est, gt, lengths=lengths, step=step)
     rpe = M.rpe(est, gt, 1, "frames", "trans")
     plot_trajectory_errors(outdir / "trajectory.png", ref.positions, aligned.positions,
                            ate.errors, ref.distances(),
