@@ -15,6 +15,12 @@ median and mean tracking calls. Every run is a process of its own, so each one's
 own: ours (and its GTSAM helper's) and ORB-SLAM3's. Ours is also given for the frame loop alone
 (before the final global BA, whose whole-map problem is a passing peak of its own), with its
 growth from the loop's start (libraries and compiled kernels loaded) scaled to 1000 frames.
+
+``--repeat N`` runs every system N times and reports the spread (min / mean / max) of ATE and
+t_err beside the first run's table. ORB-SLAM3 varies from run to run by itself (its threads);
+our runs without loops are deterministic, so ours' runs 2 … N each drop a random 1.2 % of the
+stereo matches (seeded by the run's number): on sequences this short, any perturbation that
+small moves a trajectory's error by up to ±20 %, and one run is one draw of that.
 """
 from __future__ import annotations
 
@@ -39,6 +45,7 @@ PEER = ROOT.parent / "shared" / "peers" / "run_orbslam3_kitti.py"
 # default (as ORB-SLAM3's full system does); odometry: the drift of tracking and local BA alone
 OURS = {"full": ("ours", True), "odometry": ("ours_odometry", False)}
 SYSTEMS = ("ours", "ours_odometry", "orbslam3")
+MIN_FRAMES_TO_SCALE = 300  # memory growth is scaled to 1000 frames from runs this long or longer
 
 
 def score(est, gt, lengths, n_frames=None):
@@ -50,7 +57,7 @@ def score(est, gt, lengths, n_frames=None):
         est = Trajectory(est.timestamps[keep], est.poses[keep])
         gt = Trajectory(gt.timestamps[:n_frames], gt.poses[:n_frames])
     ate, _, _ = M.ate(est, gt, "se3")
-    k = M.kitti_odometry(est, gt, lengths=lengths, step=1 if len(gt) < 500 else 10)
+    k = M.kitti_odometry(est, gt, lengths=lengths, step=M.default_segment_step(len(gt)))
     return dict(ate_m=ate.stats["rmse"], t_err_percent=k["t_err_percent"],
                 r_err_deg_per_m=k["r_err_deg_per_m"], poses=ate.stats["n"])
 
@@ -65,20 +72,39 @@ def lap1_frames(seq_dir: Path):
     return None
 
 
-def run_ours(seq_dir: Path, lengths, loops: bool, max_frames=None):
+def run_ours(seq_dir: Path, lengths, loops: bool, max_frames=None, perturb=None):
     """Our mapper on ``seq_dir`` in a process of its own (see :func:`_run_ours_here`)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "ours.json"
         rc, _ = _wait([sys.executable, str(Path(__file__).resolve()), str(seq_dir), "--one",
                        "--one-json", str(out), "--lengths", ",".join(map(str, lengths)),
                        *(["--one-loops"] if loops else []),
-                       *(["--one-max-frames", str(max_frames)] if max_frames else [])])
+                       *(["--one-max-frames", str(max_frames)] if max_frames else []),
+                       *(["--one-perturb", str(perturb)] if perturb else [])])
         if rc != 0 or not out.is_file():
             raise RuntimeError(f"our run on {seq_dir} failed (exit status {rc})")
         return json.loads(out.read_text())
 
 
-def _run_ours_here(seq_dir: Path, lengths, loops: bool, max_frames=None):
+def _drop_stereo_matches(seed: int, fraction: float = 0.012):
+    """Perturbation for --repeat: tracking's stereo matching forgets a random ``fraction`` of
+    its matches (reproducible from ``seed`` and the frame's features)."""
+    from vslam import tracking
+    match = tracking.stereo_match
+
+    def perturbed(left, *args, **kw):
+        ur, depth = match(left, *args, **kw)
+        rng = np.random.default_rng([seed, len(left), int(left.xy[:, 0].sum())])
+        drop = rng.random(len(depth)) < fraction
+        ur, depth = ur.copy(), depth.copy()
+        ur[drop], depth[drop] = -1.0, 0.0
+        return ur, depth
+    tracking.stereo_match = perturbed
+
+
+def _run_ours_here(seq_dir: Path, lengths, loops: bool, max_frames=None, perturb=None):
+    if perturb:
+        _drop_stereo_matches(perturb)
     from vslam.io import open_sequence
     from vslam.io.trajectory import read_tum
     from vslam.slam import run_map
@@ -104,6 +130,22 @@ def _run_ours_here(seq_dir: Path, lengths, loops: bool, max_frames=None):
                    s["rss_frame_loop_peak_mb"] - s["rss_at_start_mb"], 0.0)
                * 1000 / max(s["frames"], 1))
     return res
+
+
+def _add_spread(res: dict, runs: list) -> None:
+    """``res["spread"]``: min, mean and max of ATE and t_err over ``runs`` (when more than one;
+    lap 1's too where the runs have it)."""
+    if len(runs) < 2:
+        return
+
+    def mmm(key, part=None):
+        v = np.array([(x[part] if part else x)[key] for x in runs], float)
+        return [float(v.min()), float(v.mean()), float(v.max())]
+    res["spread"] = dict(runs=len(runs), ate_m=mmm("ate_m"), t_err_percent=mmm("t_err_percent"),
+                         ms_per_frame=mmm("ms_per_frame"))
+    if all("lap1" in x for x in runs):
+        res["spread"]["lap1"] = dict(ate_m=mmm("ate_m", "lap1"),
+                                     t_err_percent=mmm("t_err_percent", "lap1"))
 
 
 def _wait(cmd, timeout=3600):
@@ -172,16 +214,22 @@ def main(argv=None) -> int:
     p.add_argument("--one-json", help=argparse.SUPPRESS)  # in a process of its own: run_ours)
     p.add_argument("--one-loops", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--one-max-frames", type=int, help=argparse.SUPPRESS)
+    p.add_argument("--one-perturb", type=int, help=argparse.SUPPRESS)
+    p.add_argument("--repeat", type=int, default=1,
+                   help="runs of every system; the spread of their errors is reported (ours' "
+                        "runs after the first drop a random 1.2 %% of stereo matches)")
     args = p.parse_args(argv)
     if args.one:
         from vslam.fileio import write_json
         write_json(Path(args.one_json), _run_ours_here(
             Path(args.sequences[0]), [float(x) for x in args.lengths.split(",")], args.one_loops,
-            args.one_max_frames))
+            args.one_max_frames, args.one_perturb))
         return 0
     modes = args.modes.split(",")
     if not set(modes) <= set(OURS):
         p.error(f"--modes: choose from {', '.join(OURS)}")
+    if args.repeat < 1:
+        p.error("--repeat must be at least 1")
     from vslam.fileio import write_json
     lengths = [float(x) for x in args.lengths.split(",")]
     rows = []
@@ -192,9 +240,18 @@ def main(argv=None) -> int:
         for m in modes:
             name, loops = OURS[m]
             row[name] = run_ours(sd, lengths, loops=loops)
+            _add_spread(row[name], [row[name]] + [run_ours(sd, lengths, loops=loops, perturb=r)
+                                                  for r in range(1, args.repeat)])
         if args.orb3_python and args.vocab:
             try:
                 row["orbslam3"] = run_orb3(sd, args.orb3_python, args.vocab, lengths)
+                more = []
+                for _ in range(1, args.repeat):
+                    try:  # (ORB-SLAM3 crashes now and then; the runs that finish count)
+                        more.append(run_orb3(sd, args.orb3_python, args.vocab, lengths))
+                    except (subprocess.SubprocessError, OSError, ValueError) as e:
+                        row["orbslam3"].setdefault("repeat_errors", []).append(str(e)[:300])
+                _add_spread(row["orbslam3"], [row["orbslam3"]] + more)
                 for name in ours:
                     row[f"speed_ratio_{name}_over_orb3"] = (
                         row[name]["ms_per_frame"] / row["orbslam3"]["ms_per_frame"])
@@ -223,14 +280,24 @@ def main(argv=None) -> int:
                       f"{x['r_err_deg_per_m']:>10.4f}")
         for name in SYSTEMS:
             m = r.get(name) or {}
+            if "spread" in m:
+                x = m["spread"]
+                print(f"{'':<32} {x['runs']} runs of {name}: ATE min / mean / max "
+                      + " / ".join(f"{v:.3f}" for v in x["ate_m"]) + " m, t_err "
+                      + " / ".join(f"{v:.3f}" for v in x["t_err_percent"]) + " %")
+        for name in SYSTEMS:
+            m = r.get(name) or {}
             if "peak_rss_mb" in m:
                 helper = m.get("helper_peak_rss_mb")
                 growth = m.get("rss_growth_mb_per_1000_frames")
                 loop = m.get("frame_loop_peak_rss_mb")
                 print(f"{'':<32} memory {name}: peak RSS {m['peak_rss_mb']:.0f} MB"
                       + (f" (+ helper process {helper:.0f} MB)" if helper else "")
-                      + (f"; frame loop {loop:.0f} MB, growing {growth:.0f} MB per 1000 frames "
-                         f"over its {m['frames']} frames (the rest: the final global BA)"
+                      + (f"; frame loop {loop:.0f} MB" if loop is not None else "")
+                      + ((f", growing {growth:.0f} MB per 1000 frames over its {m['frames']} "
+                          f"frames (the rest: the final global BA)"
+                          if m["frames"] >= MIN_FRAMES_TO_SCALE else
+                          f" ({m['frames']} frames: too few to scale to 1000)")
                          if growth is not None and loop is not None else ""))
         for name in SYSTEMS:
             m = r.get(name) or {}

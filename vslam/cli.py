@@ -50,12 +50,11 @@ def cmd_eval(args) -> int:
     except VslamError as e:
         out["rpe_trans"] = out["rpe_rot"] = dict(error=str(e))
     total = ref_m.path_length()
-    lengths, step = metrics.default_segments(total, len(ref_m))
     if args.kitti_lengths:  # lengths given are used whatever the path
         lengths, kit = [float(x) for x in args.kitti_lengths.split(",")], None
     else:
-        kit = metrics.too_short_for_segments(total)
-    step = args.kitti_step or step
+        lengths, kit = metrics.default_segment_lengths(total), metrics.too_short_for_segments(total)
+    step = args.kitti_step or metrics.default_segment_step(len(ref_m))
     if kit is None:
         kit = metrics.kitti_odometry(est, ref, lengths, step, args.max_diff)
         rows += [("KITTI t_err [%]", kit["t_err_percent"]), ("KITTI r_err [deg/m]",

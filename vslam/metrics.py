@@ -31,16 +31,19 @@ def too_short_for_segments(path_m: float) -> dict | None:
                      f"too short for segment errors")
 
 
-def default_segments(path_m: float, n_poses: int) -> tuple[list, int]:
-    """Segment lengths and start step for :func:`kitti_odometry` where none are asked for,
-    the same for ``vslam map`` and ``vslam eval``: KITTI's 100 … 800 m on paths over 800 m, else
-    those of 10 … 50 m the path is longer than (half the path on one under 10 m); every pose
-    a start on trajectories under 500 poses, every 10th (KITTI's devkit) on longer ones."""
+def default_segment_lengths(path_m: float) -> list:
+    """:func:`kitti_odometry`'s segment lengths where none are asked for, the same for ``vslam
+    map``, ``vslam eval`` and the benchmarks: KITTI's 100 … 800 m on paths over 800 m, else
+    those of 10 … 50 m the path is longer than (half the path on one under 10 m)."""
     if path_m > 800:
-        lengths = list(KITTI_LENGTHS)
-    else:
-        lengths = [L for L in SHORT_LENGTHS if L < path_m] or [round(path_m / 2, 3)]
-    return lengths, 1 if n_poses < 500 else 10
+        return list(KITTI_LENGTHS)
+    return [L for L in SHORT_LENGTHS if L < path_m] or [round(path_m / 2, 3)]
+
+
+def default_segment_step(n_poses: int) -> int:
+    """Segment starts: every pose on trajectories under 500 poses, else every 10th (the
+    devkit's)."""
+    return 1 if n_poses < 500 else 10
 
 
 def stats(errors: np.ndarray) -> dict:

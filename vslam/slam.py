@@ -187,8 +187,8 @@ def evaluate_against(est: Trajectory, gt: Trajectory, outdir: Path) -> dict:
     total = ref.path_length()
     kit = M.too_short_for_segments(total)
     if kit is None:
-        lengths, step = M.default_segments(total, len(gt))
-        kit = M.kitti_odometry(est, gt, lengths=lengths, step=step)
+        kit = M.kitti_odometry(est, gt, lengths=M.default_segment_lengths(total),
+                               step=M.default_segment_step(len(gt)))
     rpe = M.rpe(est, gt, 1, "frames", "trans")
     plot_trajectory_errors(outdir / "trajectory.png", ref.positions, aligned.positions,
                            ate.errors, ref.distances(),
