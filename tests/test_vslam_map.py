@@ -45,24 +45,31 @@ def test_orb_features_cover_the_image():
 
 
 def test_stereo_matching_against_rendered_depth(stretch):
+    """Sub-pixel disparities, few gross errors, with either SAD window rule; zero-mean windows
+    are the more precise (their centre pixel is no reference that moves with the window)."""
     import cv2
     seq = open_sequence(stretch)
     ex = ORBExtractor(ORBParams(n_features=1000))
-    errs = []
-    for i in (0, 40, 80):
-        f = seq[i]
-        L, R = ex(f.left_gray), ex(f.right_gray)
-        ur, d = stereo_match(L, R, f.left_gray, f.right_gray, seq.camera.bf, ex.scales)
-        m = np.flatnonzero(d > 0)
-        assert len(m) > 0.3 * len(L)
-        D = f.depth
-        smooth = (cv2.dilate(D, np.ones((5, 5))) / cv2.erode(D, np.ones((5, 5))) < 1.03)
-        xy = np.round(L.xy[m]).astype(int)
-        keep = smooth[xy[:, 1], xy[:, 0]]
-        gt_disp = seq.camera.bf / D[xy[keep, 1], xy[keep, 0]]
-        errs.append(np.abs((L.xy[m[keep], 0] - ur[m[keep]]) - gt_disp))
-    e = np.concatenate(errs)
-    assert np.median(e) < 0.5 and (e > 2).mean() < 0.1  # sub-pixel, few gross errors
+    median = {}
+    for window_mean in (False, True):
+        errs = []
+        for i in (0, 40, 80):
+            f = seq[i]
+            L, R = ex(f.left_gray), ex(f.right_gray)
+            ur, d = stereo_match(L, R, f.left_gray, f.right_gray, seq.camera.bf, ex.scales,
+                                 window_mean=window_mean)
+            m = np.flatnonzero(d > 0)
+            assert len(m) > 0.3 * len(L)
+            D = f.depth
+            smooth = (cv2.dilate(D, np.ones((5, 5))) / cv2.erode(D, np.ones((5, 5))) < 1.03)
+            xy = np.round(L.xy[m]).astype(int)
+            keep = smooth[xy[:, 1], xy[:, 0]]
+            gt_disp = seq.camera.bf / D[xy[keep, 1], xy[keep, 0]]
+            errs.append(np.abs((L.xy[m[keep], 0] - ur[m[keep]]) - gt_disp))
+        e = np.concatenate(errs)
+        assert np.median(e) < 0.5 and (e > 2).mean() < 0.1  # sub-pixel, few gross errors
+        median[window_mean] = np.median(e)
+    assert median[True] < 0.8 * median[False]
 
 
 def test_stereo_matching_refuses_repeated_texture():

@@ -175,12 +175,24 @@ def _row_candidates(lxy, loct, ldesc, rxy, roct, rdesc, order, lo, hi, max_cands
 
 
 @njit(cache=True, nogil=True)
-def _sad_profile(left_img, right_img, xi, yi, xr, w, L):
+def _window_ref(img, sums, x, y, w, zmean):
+    """What a window's pixels are taken relative to, and their scale: the window's sum with
+    every pixel counted (2w+1)² times (zero-mean windows, from the integral image ``sums``),
+    or its centre pixel (ORB-SLAM's illumination rule) with every pixel counted once."""
+    if zmean:
+        return (np.int32(sums[y + w + 1, x + w + 1] - sums[y - w, x + w + 1]
+                         - sums[y + w + 1, x - w] + sums[y - w, x - w]),
+                np.int32((2 * w + 1) * (2 * w + 1)))
+    return np.int32(img[y, x]), np.int32(1)
+
+
+@njit(cache=True, nogil=True)
+def _sad_profile(left_img, right_img, left_sums, right_sums, xi, yi, xr, w, L, zmean):
     """Stereo refinement's SAD profile: for each match (left pixel xi, yi; right column xr),
-    the SAD between the left (2w+1)² window and the right one centred at xr + k - L, both
-    less their centre pixel (ORB-SLAM's illumination rule), for k = 0 … 2L; and the same for
-    the four half windows (left, right, top and bottom, each with the centre row or column).
-    Returns (sad (n, 2L+1), halves (4, n, 2L+1))."""
+    the SAD between the left (2w+1)² window and the right one centred at xr + k - L, each less
+    its own mean (``zmean``; in units of 1/(2w+1)² grey level) or its centre pixel, for
+    k = 0 … 2L; and the same for the four half windows (left, right, top and bottom, each with
+    the centre row or column). Returns (sad (n, 2L+1), halves (4, n, 2L+1))."""
     n = xi.shape[0]
     K = 2 * L + 1
     S = 2 * w + 1
@@ -190,20 +202,20 @@ def _sad_profile(left_img, right_img, xi, yi, xr, w, L):
     col = np.empty(S, np.int32)
     for i in range(n):
         x, y, r = xi[i], yi[i], xr[i]
-        cl = np.int32(left_img[y, x])
+        cl, m = _window_ref(left_img, left_sums, x, y, w, zmean)
         for a in range(S):
             for b in range(S):
-                lp[a, b] = np.int32(left_img[y - w + a, x - w + b]) - cl
+                lp[a, b] = m * np.int32(left_img[y - w + a, x - w + b]) - cl
         for k in range(K):
             c0 = r + k - L - w
-            cr = np.int32(right_img[y, r + k - L])
+            cr, _ = _window_ref(right_img, right_sums, r + k - L, y, w, zmean)
             col[:] = 0
             th = 0
             bh = 0
             for a in range(S):
                 row = 0
                 for b in range(S):
-                    d = lp[a, b] - np.int32(right_img[y - w + a, c0 + b]) + cr
+                    d = lp[a, b] - m * np.int32(right_img[y - w + a, c0 + b]) + cr
                     d = abs(d)
                     row += d
                     col[b] += d
@@ -229,7 +241,8 @@ def _sad_profile(left_img, right_img, xi, yi, xr, w, L):
 
 
 @njit(cache=True, nogil=True)
-def _fits_elsewhere(left_img, right_img, xi, yi, dmatch, cost, dmax, gap, w):
+def _fits_elsewhere(left_img, right_img, left_sums, right_sums, xi, yi, dmatch, cost, dmax,
+                    gap, w, zmean):
     """For each match (left pixel xi, yi; integer disparity dmatch; SAD ``cost`` as
     :func:`_sad_profile` computes it), whether some disparity 0 … dmax more than ``gap`` pixels
     from dmatch has a lower SAD: the match is one copy of a repeated texture, and another
@@ -240,19 +253,19 @@ def _fits_elsewhere(left_img, right_img, xi, yi, dmatch, cost, dmax, gap, w):
     lp = np.empty((S, S), np.int32)
     for i in range(n):
         x, y = xi[i], yi[i]
-        cl = np.int32(left_img[y, x])
+        cl, m = _window_ref(left_img, left_sums, x, y, w, zmean)
         for a in range(S):
             for b in range(S):
-                lp[a, b] = np.int32(left_img[y - w + a, x - w + b]) - cl
+                lp[a, b] = m * np.int32(left_img[y - w + a, x - w + b]) - cl
         for D in range(0, min(dmax[i], x - w) + 1):
             if abs(D - dmatch[i]) <= gap:
                 continue
             c0 = x - D - w
-            cr = np.int32(right_img[y, x - D])
+            cr, _ = _window_ref(right_img, right_sums, x - D, y, w, zmean)
             tot = 0
             for a in range(S):
                 for b in range(S):
-                    tot += abs(lp[a, b] - np.int32(right_img[y - w + a, c0 + b]) + cr)
+                    tot += abs(lp[a, b] - m * np.int32(right_img[y - w + a, c0 + b]) + cr)
                 if tot >= cost[i]:
                     break
             if tot < cost[i]:
@@ -322,9 +335,11 @@ def warm_up() -> None:
     """Load (or compile, the first time) the numba kernels of :func:`stereo_match` now, with
     the argument types it passes, so that the first frame does not pay for it (~0.5 s)."""
     z, u8 = np.zeros, np.uint8
-    _sad_profile(z((1, 1), u8), z((1, 1), u8), z(0, np.int64), z(0, np.int64), z(0, np.int64),
-                 5, 5)
-    f2, i4, d4, i8 = z((0, 2), np.float32), z(0, np.int32), z((0, 4), np.uint64), z(0, np.int64)
+    im, sums, i8 = z((1, 1), u8), z((2, 2), np.int32), z(0, np.int64)
+    for zmean in (True, False):
+        _sad_profile(im, im, sums, sums, i8, i8, i8, 5, 5, zmean)
+        _fits_elsewhere(im, im, sums, sums, i8, i8, i8, z(0, np.int32), i8, 44, 5, zmean)
+    f2, i4, d4 = z((0, 2), np.float32), z(0, np.int32), z((0, 4), np.uint64)
     _row_candidates(f2, i4, d4, f2, i4, d4, i8, i8, i8, 48, 1.0)
     window_matches(z((0, 12), np.int64), z((0, 12)), z(0), i8, d4, f2, i4, z(0, np.float32),
                    z(0, bool), d4, z(8), 15.0, 80, 0.85)
@@ -334,7 +349,8 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
                  bf: float, scales: np.ndarray, max_dist: int = 64, min_depth: float = 0.1,
                  max_cands: int = 48, ratio: float = 0.8,
                  max_half_spread: int | None = 1,
-                 repeat_gap: int | None = 44) -> tuple[np.ndarray, np.ndarray]:
+                 repeat_gap: int | None = 44,
+                 window_mean: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Right-image x (``ur``) and depth for each left feature; -1 and 0 where unmatched.
 
     ``max_half_spread``: the four half windows (left, right, top and bottom 11×6 halves of the
@@ -353,7 +369,16 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
     18 % of one frame's stereo matches, all at +120 or +240 px (the tile period). The
     default, four window widths, is well above the distances where a window resembles
     nearby texture (KITTI seq1_51, four frames: 1 % of the matches have a better-fitting
-    disparity, all 5-38 px away; they are kept) and below the periods that fool the matcher."""
+    disparity, all 5-38 px away; they are kept) and below the periods that fool the matcher.
+
+    ``window_mean``: the SAD compares windows less their own mean (True) or less their centre
+    pixel (False, ORB-SLAM's rule). Both are blind to a brightness offset between the
+    cameras; the centre pixel of a corner's window is the least stable pixel in it, and it
+    moves as the right window slides, tilting the SAD curve: against rendered depth (living
+    room) the centre rule's disparities are 0.03-0.06 px short for corners from pyramid levels
+    1-5 and its median error is 0.14-0.17 px, against 0.00-0.01 px and 0.08 px with the mean.
+    On KITTI seq1_51 the mean gives disparities 0.05-0.10 px larger at levels 2-4. Off by
+    default all the same: the trajectories are no better (see ``TrackerParams``)."""
     n = len(left)
     ur = np.full(n, -1.0, np.float32)
     depth = np.zeros(n, np.float32)
@@ -385,7 +410,12 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
     good, xi, yi, xr = good[inside], xi[inside], yi[inside], xr[inside]
     if good.size == 0:
         return ur, depth
-    sad, halves = _sad_profile(left_img, right_img, xi, yi, xr, w, L)
+    if window_mean:  # integral images: every window's sum in four look-ups
+        left_sums, right_sums = cv2.integral(left_img), cv2.integral(right_img)
+    else:
+        left_sums = right_sums = np.zeros((1, 1), np.int32)
+    sad, halves = _sad_profile(left_img, right_img, left_sums, right_sums, xi, yi, xr, w, L,
+                               window_mean)
     kbest = sad.argmin(1)
     interior = (kbest > 0) & (kbest < 2 * L)
     kb = np.clip(kbest, 1, 2 * L - 1)
@@ -405,8 +435,8 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
     if repeat_gap is not None and valid.any():  # repeated texture (see the docstring)
         v = np.flatnonzero(valid)
         dm = xi[v] - (xr[v] + kbest[v] - L)
-        valid[v[_fits_elsewhere(left_img, right_img, xi[v], yi[v], dm, cost[v], 2 * dm + 2 * L,
-                                repeat_gap, w)]] = False
+        valid[v[_fits_elsewhere(left_img, right_img, left_sums, right_sums, xi[v], yi[v], dm,
+                                cost[v], 2 * dm + 2 * L, repeat_gap, w, window_mean)]] = False
     if max_half_spread is not None:  # occlusion boundaries
         hb = halves.argmin(2)
         valid &= np.maximum(np.abs(hb[0] - hb[1]), np.abs(hb[2] - hb[3])) <= max_half_spread

@@ -69,6 +69,12 @@ class TrackerParams:
     # corridor (unseen, seed 9) lap 1 0.300 / 0.225 m (t_err 2.19 / 1.48 %, 226 / 169
     # keyframes), office 0.134 / 0.106, living room 3 laps 0.081 / 0.076, KITTI seq1_51
     # 0.0791 / 0.0796
+    stereo_window_mean: bool = False  # SAD of zero-mean windows (features.stereo_match):
+    # half the disparity error against rendered depth, no bias by pyramid level, yet ATE
+    # without loop closing, off / on, mean of four runs (as is and three with a random 1.2 %
+    # of stereo matches dropped): KITTI seq1_51 0.077 / 0.097 m (27-28 keyframes against
+    # 31-32), living room 3 laps 0.072 / 0.095, office 0.122 / 0.118, corridor seed 9 lap 1
+    # 0.209 / 0.195: the trajectories' scale is not set by the disparities' mean alone
     th_depth_baselines: float = 40.0  # "close" points: depth below this many baselines
     stereo_factor_baselines: float = 40.0  # local BA: observations further than this many
     # baselines are monocular factors: a fraction of a pixel of disparity error is a large
@@ -213,7 +219,8 @@ class Tracker:
         ur, depth = stereo_match(fl, fr, left, right, self.cam.bf, self.extract.scales,
                                  ratio=self.p.stereo_ratio,
                                  max_half_spread=self.p.stereo_half_spread,
-                                 repeat_gap=self.p.stereo_repeat_gap)
+                                 repeat_gap=self.p.stereo_repeat_gap,
+                                 window_mean=self.p.stereo_window_mean)
         return fl, ur, depth
 
     def features_ahead(self, left, right) -> Future:
