@@ -362,11 +362,12 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
 
     ``repeat_gap``: a match is dropped where some disparity more than this many pixels away
     (within 0 … twice the match's plus the refinement's reach: from about half its depth to
-    infinity) gives the left window a lower SAD than the match itself (None: no check). On a repeated texture (tiles, a
-    poster hung in a grid, shelving) whose copy's corner is the only one on the row, because
-    the true partner's corner was not detected in the right image, the copy passes the
-    descriptor ratio test and the local refinement, one period off: on a rendered corridor,
-    18 % of one frame's stereo matches, all at +120 or +240 px (the tile period). The
+    infinity) gives the left window a lower SAD than the match itself (None: no check). On a
+    repeated texture (tiles, a poster hung in a grid, shelving) whose copy's corner is the only
+    one on the row, because the true partner's corner was not detected in the right image, the
+    copy passes the descriptor ratio test and the local refinement, one period off: on a
+    rendered corridor, 18 % of one frame's stereo matches, all at +120 or +240 px (the tile
+    period). The
     default, four window widths, is well above the distances where a window resembles
     nearby texture (KITTI seq1_51, four frames: 1 % of the matches have a better-fitting
     disparity, all 5-38 px away; they are kept) and below the periods that fool the matcher.
