@@ -69,8 +69,10 @@ def test_depth_refuses_a_single_camera(tmp_path, capsys):
 
 
 def test_sad_profile_matches_brute_force():
-    """The numba SAD profile of stereo refinement against the plain definition: centre-
-    normalised 11×11 windows at 11 offsets, and the four half windows."""
+    """The numba SAD profile of stereo refinement against the plain definition: 11×11 windows
+    less their centre pixel (or their mean, counted 121 times over) at 11 offsets, and the
+    four half windows."""
+    import cv2
     from vslam.features import _sad_profile
     rng = np.random.default_rng(2)
     L_img = rng.integers(0, 256, (60, 90), dtype=np.uint8)
@@ -78,13 +80,17 @@ def test_sad_profile_matches_brute_force():
     w, L = 5, 5
     xi, yi = rng.integers(10, 80, 25), rng.integers(5, 55, 25)
     xr = rng.integers(w + L, 90 - w - L, 25)
-    sad, halves = _sad_profile(L_img, R_img, xi, yi, xr, w, L)
     Li, Ri = L_img.astype(int), R_img.astype(int)
-    for i in range(25):
-        P = Li[yi[i] - w:yi[i] + w + 1, xi[i] - w:xi[i] + w + 1] - Li[yi[i], xi[i]]
-        for k in range(2 * L + 1):
-            c = xr[i] + k - L
-            A = np.abs(P - (Ri[yi[i] - w:yi[i] + w + 1, c - w:c + w + 1] - Ri[yi[i], c]))
-            assert sad[i, k] == A.sum()
-            assert list(halves[:, i, k]) == [A[:, :w + 1].sum(), A[:, w:].sum(),
-                                             A[:w + 1].sum(), A[w:].sum()]
+    for zmean in (False, True):
+        sad, halves = _sad_profile(L_img, R_img, cv2.integral(L_img), cv2.integral(R_img),
+                                   xi, yi, xr, w, L, zmean)
+        for i in range(25):
+            def window(img, x):
+                W = img[yi[i] - w:yi[i] + w + 1, x - w:x + w + 1]
+                return W.size * W - W.sum() if zmean else W - img[yi[i], x]
+            P = window(Li, xi[i])
+            for k in range(2 * L + 1):
+                A = np.abs(P - window(Ri, xr[i] + k - L))
+                assert sad[i, k] == A.sum()
+                assert list(halves[:, i, k]) == [A[:, :w + 1].sum(), A[:, w:].sum(),
+                                                 A[:w + 1].sum(), A[w:].sum()]
