@@ -138,6 +138,8 @@ def test_stereo_matching_refuses_occlusion_boundaries():
         err = np.abs(xy[part[k], 0][m] - ur[part[k]][m] - groups[k][1])
         assert np.median(err) < 0.2 and err.max() < 0.6
     assert (ur[part["edge"]] >= 0).mean() < 0.3
+    ur, _ = stereo_match(L, R, left, right, 100.0, scales, window_mean=True)  # the same check
+    assert (ur[part["edge"]] >= 0).mean() < 0.3 and (ur[part["box"]] >= 0).mean() > 0.8
     ur_all, _ = stereo_match(L, R, left, right, 100.0, scales, max_half_spread=None)
     assert (ur_all[part["edge"]] >= 0).mean() > 0.8
 

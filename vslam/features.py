@@ -378,8 +378,9 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
     moves as the right window slides, tilting the SAD curve: against rendered depth (living
     room) the centre rule's disparities are 0.03-0.06 px short for corners from pyramid levels
     1-5 and its median error is 0.14-0.17 px, against 0.00-0.01 px and 0.08 px with the mean.
-    On KITTI seq1_51 the mean gives disparities 0.05-0.10 px larger at levels 2-4. Off by
-    default all the same: the trajectories are no better (see ``TrackerParams``)."""
+    On KITTI seq1_51 the mean gives disparities 0.05-0.10 px larger at levels 2-4. The
+    occlusion check's half windows keep the centre rule either way. Off by default: the
+    trajectories are better on some sequences, worse on others (see ``TrackerParams``)."""
     n = len(left)
     ur = np.full(n, -1.0, np.float32)
     depth = np.zeros(n, np.float32)
@@ -417,6 +418,12 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
         left_sums = right_sums = np.zeros((1, 1), np.int32)
     sad, halves = _sad_profile(left_img, right_img, left_sums, right_sums, xi, yi, xr, w, L,
                                window_mean)
+    if window_mean and max_half_spread is not None:
+        # the occlusion check keeps the centre rule: halves less the whole window's mean pass
+        # most T-junctions (living room, 12 frames: 1444 matches at depth edges kept against
+        # 1274 by the centre rule, 1472 with no check)
+        _, halves = _sad_profile(left_img, right_img, left_sums, right_sums, xi, yi, xr, w, L,
+                                 False)
     kbest = sad.argmin(1)
     interior = (kbest > 0) & (kbest < 2 * L)
     kb = np.clip(kbest, 1, 2 * L - 1)

@@ -70,11 +70,13 @@ class TrackerParams:
     # keyframes), office 0.134 / 0.106, living room 3 laps 0.081 / 0.076, KITTI seq1_51
     # 0.0791 / 0.0796
     stereo_window_mean: bool = False  # SAD of zero-mean windows (features.stereo_match):
-    # half the disparity error against rendered depth, no bias by pyramid level, yet ATE
-    # without loop closing, off / on, mean of four runs (as is and three with a random 1.2 %
-    # of stereo matches dropped): KITTI seq1_51 0.077 / 0.097 m (27-28 keyframes against
-    # 31-32), living room 3 laps 0.072 / 0.095, office 0.122 / 0.118, corridor seed 9 lap 1
-    # 0.209 / 0.195: the trajectories' scale is not set by the disparities' mean alone
+    # half the disparity error against rendered depth, no bias by pyramid level. ATE without
+    # loop closing, off / on, mean of four runs (as is and three with a random 1.2 % of stereo
+    # matches dropped): corridor seed 9 lap 1 0.209 / 0.105 m (t_err 1.40 / 0.81 %), office
+    # 0.122 / 0.111, but living room 3 laps 0.072 / 0.081 and KITTI seq1_51 0.077 / 0.081
+    # (t_err 0.751 / 0.752 %): worse on the two sequences the issue names, so off. (With the
+    # occlusion check on zero-mean halves too, which passes most T-junctions: KITTI 0.097,
+    # living room 0.095)
     th_depth_baselines: float = 40.0  # "close" points: depth below this many baselines
     stereo_factor_baselines: float = 40.0  # local BA: observations further than this many
     # baselines are monocular factors: a fraction of a pixel of disparity error is a large
