@@ -367,10 +367,10 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
     one on the row, because the true partner's corner was not detected in the right image, the
     copy passes the descriptor ratio test and the local refinement, one period off: on a
     rendered corridor, 18 % of one frame's stereo matches, all at +120 or +240 px (the tile
-    period). The
-    default, four window widths, is well above the distances where a window resembles
-    nearby texture (KITTI seq1_51, four frames: 1 % of the matches have a better-fitting
-    disparity, all 5-38 px away; they are kept) and below the periods that fool the matcher.
+    period). The default, four window widths, is well above the distances where a window
+    resembles nearby texture (KITTI seq1_51, four frames: 1 % of the matches have a
+    better-fitting disparity, all 5-38 px away; they are kept) and below the periods that
+    fool the matcher.
 
     ``window_mean``: the SAD compares windows less their own mean (True) or less their centre
     pixel (False, ORB-SLAM's rule). Both are blind to a brightness offset between the
