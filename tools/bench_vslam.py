@@ -203,7 +203,9 @@ def run_orb3(seq_dir: Path, py: str, vocab: str, lengths):
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("sequences", nargs="+", help="KITTI-layout folders (image_0, image_1, calib.txt)")
-    p.add_argument("--lengths", default="10,20,30,40,50", help="KITTI segment lengths, m")
+    from vslam.metrics import SHORT_LENGTHS
+    p.add_argument("--lengths", default=",".join(map(str, SHORT_LENGTHS)),
+                   help="KITTI segment lengths, m (default: vslam map's for paths up to 800 m)")
     p.add_argument("--orb3-python", default=None, help="python of the ORB-SLAM3 venv (../orb3)")
     p.add_argument("--vocab", default=None, help="ORB vocabulary trained on OTHER sequences")
     p.add_argument("--out", default="bench_out")
