@@ -51,6 +51,20 @@ def test_errors_are_one_line(tmp_path, capsys):
     rc = vslam_main(["synth", "--out", str(tmp_path / "full"), "--max-frames", "1"])
     assert rc == 2 and "not empty" in capsys.readouterr().err
     assert (tmp_path / "full" / "keep.txt").read_text() == "x"
+    rc = vslam_main(["synth", "--out", str(tmp_path / "s"), "--clearance", "-1"])
+    assert rc == 2 and "--clearance" in capsys.readouterr().err
+    # a wardrobe across the whole room in the route's way: no swerve gets past it
+    import yaml
+    from vslam.synth.world import WORLD_DIR
+    world = yaml.safe_load((WORLD_DIR / "living_room.yaml").read_text())
+    world["objects"].append({"type": "box", "at": [4.0, 1.7], "size": [0.6, 3.3, 1.0],
+                             "material": "walnut"})
+    (tmp_path / "blocked.yaml").write_text(yaml.safe_dump(world))
+    rc = vslam_main(["synth", "--out", str(tmp_path / "s"), "--world",
+                     str(tmp_path / "blocked.yaml"), "--max-frames", "1", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "cannot keep 0.25 m" in err
+    assert not (tmp_path / "s").exists()
 
 
 def test_counts_under_their_minimum_are_one_line_errors(tiny_render, tmp_path, capsys):

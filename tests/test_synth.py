@@ -114,9 +114,9 @@ def test_all_worlds_load_and_render():
 def test_route_moves_like_a_robot(name):
     """Speeds and turn rates of a robot (0.3-1.5 m/s, turns up to ~60 °/s), no jumps between laps."""
     from vslam.geometry import inv_pose, rotation_angle
-    from vslam.synth.route import drive
+    from vslam.synth.sequence import plan
     fps = 15
-    _, P, laps, _ = drive(load_world(name), 3, fps, 0.6, 0.5, 0)
+    _, P, laps, _, _ = plan(load_world(name), SynthOptions(world=name, laps=3, fps=fps, seed=1))
     rel = np.einsum("nij,njk->nik", inv_pose(P[:-1]), P[1:])
     turn = np.degrees(rotation_angle(rel[:, :3, :3])) * fps
     speed = np.linalg.norm(rel[:, :3, 3], axis=1) * fps
@@ -124,3 +124,33 @@ def test_route_moves_like_a_robot(name):
     assert speed.max() < 1.5
     boundary = np.flatnonzero(np.diff(laps))  # steps across a lap boundary are ordinary steps
     assert (speed[boundary] < 1.2).all() and (turn[boundary] < 65).all()
+
+
+def test_box_distance():
+    from vslam.synth.world import Box, box_distance
+    b = Box(center=np.array([1.0, 2.0, 0.5]), half=np.array([0.5, 0.25, 0.5]), yaw=np.pi / 2,
+            material="m")
+    # yawed 90 deg: the 0.5 m half extent lies along world y, the 0.25 m one along x
+    pts = np.array([[1.0, 2.0, 0.5], [1.0, 3.5, 0.5], [2.25, 2.0, 0.5], [2.25, 3.5, 2.0]])
+    np.testing.assert_allclose(box_distance([b], pts), [0.0, 1.0, 1.0, np.sqrt(3.0)])
+    assert np.isinf(box_distance([], pts)).all()
+
+
+@pytest.mark.parametrize("name", ["living_room", "office", "corridor"])
+def test_path_keeps_clear_of_the_furniture(name):
+    """A robot steers round what stands in its lane: with the default clearance the camera
+    never comes within 0.25 m of an object, moved ones included. Without it, the office's
+    second lap drives through a chair and the corridor's through an open door."""
+    from vslam.synth.sequence import plan
+    from vslam.synth.world import box_distance, build_boxes
+    w = load_world(name)
+
+    def closest(opts):
+        _, P, laps, _, states = plan(w, opts)
+        return min(box_distance(build_boxes(w, states[k]), P[laps == k][:, :3, 3]).min()
+                   for k in range(opts.laps))
+
+    for seed in (1, 2):
+        assert closest(SynthOptions(world=name, laps=3, seed=seed)) >= 0.245
+    if name != "living_room":
+        assert closest(SynthOptions(world=name, laps=2, seed=1, clearance=0.0)) < 0.05

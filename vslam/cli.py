@@ -18,11 +18,14 @@ def cmd_synth(args) -> int:
                         height=args.height, baseline=args.baseline, max_frames=args.max_frames,
                         lighting_change=not args.no_lighting_change,
                         moved_objects=not args.no_moved_objects, doors=not args.no_doors,
-                        noise=args.noise, kitti=args.kitti, nthreads=args.threads)
+                        clearance=args.clearance, noise=args.noise, kitti=args.kitti,
+                        nthreads=args.threads)
     _at_least(args.laps, "--laps", 1)
     _at_least(args.max_frames, "--max-frames", 1)
     if args.fps <= 0 or args.speed <= 0:
         raise VslamError("--fps and --speed must be positive")
+    if not args.clearance >= 0:
+        raise VslamError("--clearance must be zero or more")
     res = render_sequence(args.out, opts, force=args.force, progress=not args.quiet)
     print(f"wrote {res['frames']} frames ({res['laps']} laps) to {res['out']} "
           f"at {res['fps']:.1f} frames/s")
@@ -249,6 +252,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-lighting-change", action="store_true")
     s.add_argument("--no-moved-objects", action="store_true")
     s.add_argument("--no-doors", action="store_true", help="keep doors as written")
+    s.add_argument("--clearance", type=float, default=0.25,
+                   help="metres the camera keeps from every object: the path swerves round "
+                        "what its lane would run into, and moved objects stay out of it "
+                        "(0 = the path and moves as drawn, even through furniture)")
     s.add_argument("--kitti", action="store_true",
                    help="also write the KITTI odometry layout in OUT/kitti")
     s.add_argument("--threads", type=int, default=0, help="ray-casting threads (0 = all)")

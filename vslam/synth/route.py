@@ -68,9 +68,84 @@ def camera_rotation(yaw, pitch, roll) -> np.ndarray:
     return R @ Rx @ Rz
 
 
+SWERVE_STEP = 0.02  # m: the grid along a lap (and across it) that swerves are planned on
+SWERVE_MAX = 1.2  # m: the furthest a lap's path leaves its lane to get round something
+SWERVE_RAMP = 5.0  # a swerve of d metres eases in and out over max(1, 5 d) metres either side
+SWERVE_SMOOTH = 0.3  # m: the Gaussian that rounds the swerves off
+SWERVE_MARGIN = 0.02  # m beyond the clearance that a swerve aims for (smoothing eats some)
+
+
+def _swerve(centre, normal, lateral, height, lap_of, boxes, clearance, distance):
+    """Sideways shifts (m, along ``normal``) of the whole run's path, sampled every
+    SWERVE_STEP metres, that keep the camera ``clearance`` from every box of the lap each
+    sample belongs to (``boxes[lap_of[i]]``, by ``distance(boxes, points)``). Each stretch
+    of path that comes too close passes on one side: the side that needs the smaller
+    shift (the route's centre line's side at equal size); at each of its samples, the
+    smallest shift to that side that clears by a small margin, eased in and out so that
+    the robot swerves smoothly instead of jumping; then all is checked again with the
+    swerves in. None where no shift up to SWERVE_MAX gets past."""
+    n = len(lateral)
+    grid = np.arange(n) * SWERVE_STEP
+
+    def dist(idx, off):  # camera clearance at samples idx with sideways offsets off
+        xy = centre[idx] + normal[idx] * off[:, None]
+        pts = np.c_[xy, height[idx]]
+        out = np.empty(len(idx))
+        for k in np.unique(lap_of[idx]):
+            m = lap_of[idx] == k
+            out[m] = distance(boxes[k], pts[m])
+        return out
+
+    steps = np.arange(1, int(round(SWERVE_MAX / SWERVE_STEP)) + 1) * SWERVE_STEP
+    every = np.arange(n)
+    shift = np.zeros(n)
+    for _ in range(6):
+        off = lateral + shift
+        bad = every[dist(every, off) < clearance]
+        if bad.size == 0:
+            return shift
+        bump = np.zeros(n)
+        for run in np.split(bad, np.flatnonzero(np.diff(bad) > 1) + 1):
+            inward = -1.0 if off[run].mean() > 0 else 1.0
+            best = None
+            for side in (inward, -inward):
+                need = np.empty(len(run))
+                for i, j in enumerate(run):
+                    ok = np.flatnonzero(dist(np.full(len(steps), j), off[j] + side * steps)
+                                        >= clearance + SWERVE_MARGIN)
+                    need[i] = steps[ok[0]] if ok.size else np.inf
+                if np.isfinite(need).all() and (best is None or need.max() < best[1].max()):
+                    best = (side, need)
+            if best is None:
+                return None
+            side, need = best
+            env = np.zeros(n)
+            for j, d in zip(run, need):
+                ramp = max(1.0, SWERVE_RAMP * d)
+                np.maximum(env, d * (1.0 - _smoothstep(np.abs(grid - grid[j]) / ramp)), out=env)
+            bump += side * env
+        # the envelope of the bumps has corners where two cross: smoothed, a steady swerve
+        shift = shift + _smooth(bump, SWERVE_SMOOTH / SWERVE_STEP)
+    return None
+
+
+def _smooth(x, sigma):
+    """``x`` convolved with a Gaussian of ``sigma`` samples (edges held)."""
+    r = int(math.ceil(3 * sigma))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    return np.convolve(np.pad(x, r, mode="edge"), k / k.sum(), mode="valid")
+
+
 def drive(world: dict, laps: int, fps: float, speed: float, lap_offset: float, seed: int,
-          max_turn_deg_s: float = 50.0):
-    """Times (s), 4×4 world poses of the left camera, and the lap index of every frame."""
+          max_turn_deg_s: float = 50.0, obstacles=None, clearance: float = 0.0,
+          distance=None):
+    """Times (s), 4×4 world poses of the left camera, and the lap index of every frame.
+
+    ``obstacles(k)``, if given, lists the boxes of lap ``k`` (``vslam.synth.world.Box``) and
+    ``distance(boxes, points)`` the distance from points to them: where a lap's sideways
+    offset (or its noise) would bring the camera within ``clearance`` metres of one, the path
+    swerves round it (see :func:`_swerve`), as a robot steers round a chair in its lane
+    instead of driving through it. A lap that cannot get past raises ValueError."""
     rc = world["route"]
     route = Route(rc["waypoints"])
     rng = np.random.default_rng([seed, 3])
@@ -100,10 +175,41 @@ def drive(world: dict, laps: int, fps: float, speed: float, lap_offset: float, s
         before = offsets[k - 1] + lat[k - 1](s_in_lap + route.length)
         return before + (here - before) * _smoothstep(s_in_lap / blend)
 
+    swerve = None  # (global grid, sideways shift) over the whole run: laps follow on
+    if obstacles is not None and clearance > 0:  # one another, and so do swerves
+        grid = np.arange(0.0, laps * route.length, SWERVE_STEP)
+        lap_of_grid = np.minimum((grid // route.length).astype(int), laps - 1)
+        s_in = grid - lap_of_grid * route.length
+        t = route.tangent(s_in)
+        normal = np.stack([-t[:, 1], t[:, 0]], -1)
+        lat_all = np.empty(len(grid))
+        for k in range(laps):
+            m = lap_of_grid == k
+            lat_all[m] = lateral(k, s_in[m])
+        sh = _swerve(route.point(s_in), normal, lat_all, height + hgt(grid), lap_of_grid,
+                     [obstacles(k) for k in range(laps)], clearance, distance)
+        if sh is None:
+            raise ValueError(f"the route cannot keep {clearance} m from the world's objects "
+                             "(move them or the waypoints)")
+        if sh.any():
+            swerve = (grid, sh)
+
+    def offset(k, s_in_lap):
+        off = lateral(k, s_in_lap)
+        if swerve is not None:
+            off = off + np.interp(np.asarray(s_in_lap) + k * route.length, *swerve)
+        return off
+
     def position(k, s_in_lap):
         t = route.tangent(s_in_lap)
         n = np.stack([-t[..., 1], t[..., 0]], -1)
-        return route.point(s_in_lap) + n * lateral(k, s_in_lap)[..., None]
+        return route.point(s_in_lap) + n * np.asarray(offset(k, s_in_lap))[..., None]
+
+    def path_curvature(k, s_in_lap, h=0.1):
+        """|curvature| (1/m) of lap k's path as driven, swerves included."""
+        d0 = position(k, s_in_lap) - position(k, s_in_lap - 2 * h)
+        d1 = position(k, s_in_lap + 2 * h) - position(k, s_in_lap)
+        return abs(math.atan2(d0[0] * d1[1] - d0[1] * d1[0], float(d0 @ d1))) / (2 * h)
 
     def heading(k, s_in_lap):
         d = position(k, s_in_lap + 0.05) - position(k, s_in_lap - 0.05)
@@ -127,7 +233,9 @@ def drive(world: dict, laps: int, fps: float, speed: float, lap_offset: float, s
             lap_of.append(k)
             # the offset path turns tighter on the inside of a bend: limit the turn rate there
             kappa = float(route.curvature(s))
-            kappa_eff = abs(kappa) / max(1.0 - kappa * float(lateral(k, s)), 0.2)
+            kappa_eff = abs(kappa) / max(1.0 - kappa * float(offset(k, s)), 0.2)
+            if swerve is not None and np.interp(s + k * route.length, *swerve) != 0:
+                kappa_eff = max(kappa_eff, path_curvature(k, s))  # slower round a swerve
             v = min(speed * (1 + spd(g)), w_max / max(kappa_eff, 1e-6))
             step = max(v, 0.1) * dt
             if hard_w is not None:

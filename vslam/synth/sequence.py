@@ -15,7 +15,8 @@ from ..io.native import NativeWriter
 from ..io.trajectory import Trajectory
 from .render import Imager, Renderer
 from .route import drive
-from .world import build_boxes, lap_lights, lap_state, load_world
+from .world import (WorldError, box_distance, build_boxes, lap_lights, lap_state, load_world,
+                    wall_distance)
 
 
 @dataclass
@@ -35,6 +36,9 @@ class SynthOptions:
     lighting_change: bool = True
     moved_objects: bool = True
     doors: bool = True
+    clearance: float = 0.25  # m the camera keeps from every object: the path swerves round
+    # what its lane (offset, noise) would run into, moved objects are not moved into it
+    # (0 = neither: the path and the moves as drawn, even through furniture)
     noise: float = 1.0  # sensor noise scale (0 = none)
     blur: float = 0.6
     kitti: bool = False
@@ -48,12 +52,33 @@ class SynthOptions:
                             baseline=self.baseline, fps=self.fps)
 
 
+def plan(world: dict, opts: SynthOptions):
+    """The run as driven: times, camera poses (4×4, world), lap of each frame, the route, and
+    each lap's object states. Objects as written (with the lap's doors) are what the path
+    keeps clear of; movable objects are then moved, but not into the lap's path."""
+    def fixed(k):
+        return build_boxes(world, lap_state(world, k, opts.seed, False, opts.doors))
+
+    def distance(boxes, points):  # to the nearest object or wall
+        return np.minimum(box_distance(boxes, points), wall_distance(world, points))
+
+    try:
+        times, poses, laps, route = drive(world, opts.laps, opts.fps, opts.speed,
+                                          opts.lap_offset, opts.seed, obstacles=fixed,
+                                          clearance=opts.clearance, distance=distance)
+    except ValueError as e:
+        raise WorldError(f"world {world['name']!r}: {e}") from None
+    states = [lap_state(world, k, opts.seed, opts.moved_objects, opts.doors,
+                        path=poses[laps == k][:, :3, 3], clearance=opts.clearance)
+              for k in range(opts.laps)]
+    return times, poses, laps, route, states
+
+
 def render_frames(opts: SynthOptions, progress=None):
     """Yield (index, lap, T_world_cam, left RGB, right RGB, depth) for every frame."""
     world = load_world(opts.world)
     cam = opts.camera()
-    times, poses, laps, _ = drive(world, opts.laps, opts.fps, opts.speed, opts.lap_offset,
-                                  opts.seed)
+    times, poses, laps, _, states_of = plan(world, opts)
     n = len(times) if opts.max_frames is None else min(len(times), opts.max_frames)
     renderer = Renderer(world, cam, tex_size=opts.tex_size,
                         seed=opts.seed if opts.world_seed is None else opts.world_seed, nthreads=opts.nthreads)
@@ -65,9 +90,8 @@ def render_frames(opts: SynthOptions, progress=None):
     for i in range(n):
         lap = int(laps[i])
         if lap != current_lap:
-            states = lap_state(world, lap, opts.seed, opts.moved_objects, opts.doors)
             lights, ambient = lap_lights(world, lap, opts.seed, opts.lighting_change)
-            renderer.set_state(build_boxes(world, states), lights, ambient)
+            renderer.set_state(build_boxes(world, states_of[lap]), lights, ambient)
             current_lap = lap
         T = poses[i]
         t_l, f_l, d_l, c_l = renderer.cast(T)
@@ -93,8 +117,7 @@ def render_sequence(out: str | Path, opts: SynthOptions, force: bool = False,
     with atomic_dir(out, force) as tmp:
         cam = opts.camera()
         writer = NativeWriter(tmp, cam, kitti=opts.kitti)
-        _, poses_all, laps_all, route = drive(world, opts.laps, opts.fps, opts.speed,
-                                              opts.lap_offset, opts.seed)
+        _, poses_all, laps_all, route, _ = plan(world, opts)
         n = len(poses_all) if opts.max_frames is None else min(len(poses_all), opts.max_frames)
         bar = None
         if progress:

@@ -180,17 +180,56 @@ def object_boxes(obj: dict, room, state: dict) -> list[Box]:
     return out
 
 
+def box_distance(boxes: list[Box], points: np.ndarray) -> np.ndarray:
+    """Distance (m) from each of ``points`` (N×3, world) to the nearest of ``boxes`` (0 inside
+    one; inf without boxes)."""
+    points = np.asarray(points, float).reshape(-1, 3)
+    best = np.full(len(points), np.inf)
+    for b in boxes:
+        q = np.abs((points - b.center) @ b.R) - b.half  # in the box's frame, past each face
+        np.minimum(best, np.linalg.norm(np.maximum(q, 0.0), axis=1), out=best)
+    return best
+
+
+def wall_distance(world: dict, points: np.ndarray) -> np.ndarray:
+    """Distance (m) from each of ``points`` (N×3) to the nearest wall of the room (0 outside)."""
+    points = np.asarray(points, float).reshape(-1, 3)
+    size = np.asarray(world["room"]["size"], float)[:2]
+    return np.maximum(np.minimum(points[:, :2], size - points[:, :2]).min(axis=1), 0.0)
+
+
+MOVE_TRIES = 12  # draws of a movable object's shift before it stays where the file puts it
+
+
 def lap_state(world: dict, lap: int, seed: int, moved_objects: bool = True,
-              doors: bool = True) -> dict:
-    """Per-object perturbations for one lap (lap 0 is the world as written)."""
+              doors: bool = True, path: np.ndarray | None = None,
+              clearance: float = 0.0) -> dict:
+    """Per-object perturbations for one lap (lap 0 is the world as written).
+
+    With ``path`` (the lap's camera centres, N×3) and ``clearance`` > 0, a movable object is
+    not shifted into the robot's way: a shift that brings any part of it within
+    ``clearance`` of the path is drawn again (up to MOVE_TRIES times, then the object stays
+    where the file puts it, which the route planner has kept clear). The first draw comes
+    from the same random stream as without a path, so a lap nothing blocks is unchanged."""
     states = {}
     rng = np.random.default_rng([seed, lap, 7])
+    room = world["room"]["size"]
     for i, obj in enumerate(world["objects"]):
         st = {}
         if lap > 0 and moved_objects and obj.get("movable"):
             amp = obj.get("move", 0.25)
             st = dict(dx=float(rng.uniform(-amp, amp)), dy=float(rng.uniform(-amp, amp)),
                       dyaw=math.radians(float(rng.uniform(-25, 25))))
+            if path is not None and clearance > 0:
+                again = np.random.default_rng([seed, lap, 7, i])
+                for _ in range(MOVE_TRIES):
+                    if box_distance(object_boxes(obj, room, st), path).min() >= clearance:
+                        break
+                    st = dict(dx=float(again.uniform(-amp, amp)),
+                              dy=float(again.uniform(-amp, amp)),
+                              dyaw=math.radians(float(again.uniform(-25, 25))))
+                else:
+                    st = {}
         if obj["type"] == "door":
             st["open"] = bool(obj.get("open", False)) ^ (doors and obj.get("toggle", False)
                                                         and lap % 2 == 1)
