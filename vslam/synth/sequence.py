@@ -74,11 +74,12 @@ def plan(world: dict, opts: SynthOptions):
     return times, poses, laps, route, states
 
 
-def render_frames(opts: SynthOptions, progress=None):
-    """Yield (index, lap, T_world_cam, left RGB, right RGB, depth) for every frame."""
+def render_frames(opts: SynthOptions, progress=None, planned=None):
+    """Yield (index, lap, T_world_cam, left RGB, right RGB, depth) for every frame
+    (``planned``: what :func:`plan` gave for these options, if made already)."""
     world = load_world(opts.world)
     cam = opts.camera()
-    times, poses, laps, _, states_of = plan(world, opts)
+    times, poses, laps, _, states_of = planned if planned is not None else plan(world, opts)
     n = len(times) if opts.max_frames is None else min(len(times), opts.max_frames)
     renderer = Renderer(world, cam, tex_size=opts.tex_size,
                         seed=opts.seed if opts.world_seed is None else opts.world_seed, nthreads=opts.nthreads)
@@ -117,7 +118,8 @@ def render_sequence(out: str | Path, opts: SynthOptions, force: bool = False,
     with atomic_dir(out, force) as tmp:
         cam = opts.camera()
         writer = NativeWriter(tmp, cam, kitti=opts.kitti)
-        _, poses_all, laps_all, route, _ = plan(world, opts)
+        planned = plan(world, opts)
+        _, poses_all, _, route, _ = planned
         n = len(poses_all) if opts.max_frames is None else min(len(poses_all), opts.max_frames)
         bar = None
         if progress:
@@ -126,7 +128,7 @@ def render_sequence(out: str | Path, opts: SynthOptions, force: bool = False,
                        disable=None)
         t0 = time.perf_counter()
         ts, Ps, lap_idx = [], [], []
-        for i, lap, T, left, right, depth, t in render_frames(opts, bar):
+        for i, lap, T, left, right, depth, t in render_frames(opts, bar, planned):
             writer.write_frame(i, left, right, depth)
             ts.append(t)
             Ps.append(T)
