@@ -62,6 +62,13 @@ def score(est, gt, lengths, n_frames=None):
                 r_err_deg_per_m=k["r_err_deg_per_m"], poses=ate.stats["n"])
 
 
+def label(sequence) -> str:
+    """A sequence's name in the table: its folder's, with the parent's for a rendered
+    sequence's kitti/ layout (else every render reads "kitti")."""
+    p = Path(sequence)
+    return f"{p.parent.name}/{p.name}" if p.name == "kitti" and p.parent.name else p.name
+
+
 def lap1_frames(seq_dir: Path):
     """Frames of lap 1 when the folder is the kitti/ layout of a rendered multi-lap sequence."""
     laps = seq_dir.parent / "laps.txt"
@@ -269,9 +276,9 @@ def main(argv=None) -> int:
             m = r.get(name)
             if not m or "error" in m:
                 if m:
-                    print(f"{Path(r['sequence']).name:<32} {name:<13} error: {m['error'][:60]}")
+                    print(f"{label(r['sequence']):<32} {name:<13} error: {m['error'][:60]}")
                 continue
-            print(f"{Path(r['sequence']).name:<32} {name:<13} {m['ate_m']:>7.3f} "
+            print(f"{label(r['sequence']):<32} {name:<13} {m['ate_m']:>7.3f} "
                   f"{m['t_err_percent']:>8.3f} {m['r_err_deg_per_m']:>10.4f} "
                   f"{m['ms_per_frame']:>9.1f} {m.get('lost', 0):>5}")
         for name in SYSTEMS:
