@@ -69,6 +69,50 @@ def label(sequence) -> str:
     return f"{p.parent.name}/{p.name}" if p.name == "kitti" and p.parent.name else p.name
 
 
+def plot_bench(rows, path) -> None:
+    """bench_vslam.png: ATE and t_err per sequence and system (log scale: a lost run reads
+    metres), and our whole run's time per frame against ORB-SLAM3's (median tracking call,
+    and its frame loop), with the target ratio 1 marked."""
+    from vslam.fileio import save_figure
+    from vslam.plotting import plt
+    names = [label(r["sequence"]) for r in rows]
+    x = np.arange(len(rows))
+    fig, axes = plt.subplots(3, 1, figsize=(max(7.0, 1.3 * len(rows) + 2), 10), sharex=True)
+    width = 0.8 / len(SYSTEMS)
+    for ax, key, unit in ((axes[0], "ate_m", "ATE (m)"), (axes[1], "t_err_percent", "t_err (%)")):
+        for n, name in enumerate(SYSTEMS):
+            vals = [(r.get(name) or {}).get(key) for r in rows]
+            pos = x + (n - (len(SYSTEMS) - 1) / 2) * width
+            ok = [v is not None and v > 0 for v in vals]
+            ax.bar(pos[ok], [v for v, g in zip(vals, ok) if g], width, label=name)
+            for xp, g, r in zip(pos, ok, rows):
+                if not g and name in r:  # ran, but gave no figure: failed
+                    ax.text(xp, 0.03, "failed", rotation=90, ha="center", va="bottom",
+                            transform=ax.get_xaxis_transform(), fontsize=8)
+        ax.set_yscale("log")
+        ax.set_ylabel(unit)
+        ax.grid(True, axis="y", which="both", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    ax = axes[2]
+    for n, (key, text) in enumerate((("speed_ratio_ours_over_orb3", "÷ its median call"),
+                                      ("speed_ratio_ours_over_orb3_loop", "÷ its frame loop"),
+                                      ("speed_ratio_ours_odometry_over_orb3_loop",
+                                       "no loop closing ÷ its frame loop"))):
+        vals = np.array([r.get(key, np.nan) for r in rows], float)
+        ax.bar(x + (n - 1) * 0.27, vals, 0.27, label=f"our whole run {text}")
+    for xp, r in zip(x, rows):
+        if "speed_ratio_ours_over_orb3" not in r:
+            ax.text(xp, 0.03, "no ORB-SLAM3 figure", rotation=90, ha="center", va="bottom",
+                    transform=ax.get_xaxis_transform(), fontsize=8)
+    ax.axhline(1.0, color="k", ls="--", lw=1)
+    ax.set_ylabel("time per frame, ours ÷ ORB-SLAM3")
+    ax.legend(fontsize=8)
+    ax.set_xticks(x, names, rotation=20, ha="right")
+    fig.suptitle("vslam map vs ORB-SLAM3 (tools/bench_vslam.py)")
+    save_figure(fig, path)
+    plt.close(fig)
+
+
 def lap1_frames(seq_dir: Path):
     """Frames of lap 1 when the folder is the kitti/ layout of a rendered multi-lap sequence."""
     laps = seq_dir.parent / "laps.txt"
@@ -209,7 +253,7 @@ def run_orb3(seq_dir: Path, py: str, vocab: str, lengths):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("sequences", nargs="+", help="KITTI-layout folders (image_0, image_1, calib.txt)")
+    p.add_argument("sequences", nargs="*", help="KITTI-layout folders (image_0, image_1, calib.txt)")
     from vslam.metrics import SHORT_LENGTHS
     p.add_argument("--lengths", default=",".join(map(str, SHORT_LENGTHS)),
                    help="KITTI segment lengths, m (default: vslam map's for paths up to 800 m)")
@@ -227,7 +271,19 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", type=int, default=1,
                    help="runs of every system; the spread of their errors is reported (ours' "
                         "runs after the first drop a random 1.2 %% of stereo matches)")
+    p.add_argument("--replot", metavar="JSON",
+                   help="only draw OUT/bench_vslam.png again from an earlier bench_vslam.json")
     args = p.parse_args(argv)
+    if args.replot:
+        try:
+            rows = json.loads(Path(args.replot).read_text())["results"]
+        except (OSError, ValueError, KeyError) as e:
+            p.error(f"--replot: {args.replot}: not a bench_vslam.json ({e})")
+        plot_bench(rows, Path(args.out) / "bench_vslam.png")
+        print(f"wrote {Path(args.out) / 'bench_vslam.png'}")
+        return 0
+    if not args.sequences:
+        p.error("give at least one sequence folder (or --replot JSON)")
     if args.one:
         from vslam.fileio import write_json
         write_json(Path(args.one_json), _run_ours_here(
@@ -324,7 +380,8 @@ def main(argv=None) -> int:
                       f"{r[f'speed_ratio_{name}_over_orb3_loop']:.2f} (against its frame loop)")
     write_json(Path(args.out) / "bench_vslam.json", dict(benchmark="bench_vslam", lengths=lengths,
                                                          results=rows))
-    print(f"wrote {Path(args.out) / 'bench_vslam.json'}")
+    plot_bench(rows, Path(args.out) / "bench_vslam.png")
+    print(f"wrote {Path(args.out) / 'bench_vslam.json'} and bench_vslam.png")
     return 0
 
 
