@@ -7,6 +7,8 @@ import math
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from .world import WorldError
+
 LAP_PATTERN = (0.0, 1.0, -1.0, 0.5, -0.5, 0.75, -0.75, 0.25, -0.25)
 
 
@@ -145,7 +147,7 @@ def drive(world: dict, laps: int, fps: float, speed: float, lap_offset: float, s
     ``distance(boxes, points)`` the distance from points to them: where a lap's sideways
     offset (or its noise) would bring the camera within ``clearance`` metres of one, the path
     swerves round it (see :func:`_swerve`), as a robot steers round a chair in its lane
-    instead of driving through it. A lap that cannot get past raises ValueError."""
+    instead of driving through it. A lap that cannot get past raises WorldError."""
     rc = world["route"]
     route = Route(rc["waypoints"])
     rng = np.random.default_rng([seed, 3])
@@ -189,8 +191,8 @@ def drive(world: dict, laps: int, fps: float, speed: float, lap_offset: float, s
         sh = _swerve(route.point(s_in), normal, lat_all, height + hgt(grid), lap_of_grid,
                      [obstacles(k) for k in range(laps)], clearance, distance)
         if sh is None:
-            raise ValueError(f"the route cannot keep {clearance} m from the world's objects "
-                             "(move them or the waypoints)")
+            raise WorldError(f"world {world['name']!r}: the route cannot keep {clearance} m "
+                             "from the world's objects (move them or the waypoints)")
         if sh.any():
             swerve = (grid, sh)
 

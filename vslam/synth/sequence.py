@@ -15,7 +15,7 @@ from ..io.native import NativeWriter
 from ..io.trajectory import Trajectory
 from .render import Imager, Renderer
 from .route import drive
-from .world import (WorldError, box_distance, build_boxes, lap_lights, lap_state, load_world,
+from .world import (box_distance, build_boxes, lap_lights, lap_state, load_world,
                     wall_distance)
 
 
@@ -62,12 +62,9 @@ def plan(world: dict, opts: SynthOptions):
     def distance(boxes, points):  # to the nearest object or wall
         return np.minimum(box_distance(boxes, points), wall_distance(world, points))
 
-    try:
-        times, poses, laps, route = drive(world, opts.laps, opts.fps, opts.speed,
-                                          opts.lap_offset, opts.seed, obstacles=fixed,
-                                          clearance=opts.clearance, distance=distance)
-    except ValueError as e:
-        raise WorldError(f"world {world['name']!r}: {e}") from None
+    times, poses, laps, route = drive(world, opts.laps, opts.fps, opts.speed, opts.lap_offset,
+                                      opts.seed, obstacles=fixed, clearance=opts.clearance,
+                                      distance=distance)
     states = [lap_state(world, k, opts.seed, opts.moved_objects, opts.doors,
                         path=poses[laps == k][:, :3, 3], clearance=opts.clearance)
               for k in range(opts.laps)]
