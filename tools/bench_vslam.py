@@ -277,7 +277,9 @@ def main(argv=None) -> int:
     if args.replot:
         try:
             rows = json.loads(Path(args.replot).read_text())["results"]
-        except (OSError, ValueError, KeyError) as e:
+            if not all(isinstance(r, dict) and "sequence" in r for r in rows):
+                raise ValueError("results are not the rows bench_vslam writes")
+        except (OSError, ValueError, KeyError, TypeError) as e:
             p.error(f"--replot: {args.replot}: not a bench_vslam.json ({e})")
         plot_bench(rows, Path(args.out) / "bench_vslam.png")
         print(f"wrote {Path(args.out) / 'bench_vslam.png'}")
