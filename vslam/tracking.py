@@ -76,7 +76,8 @@ class TrackerParams:
     # 0.122 / 0.111, but living room 3 laps 0.072 / 0.081 and KITTI seq1_51 0.077 / 0.081
     # (t_err 0.751 / 0.752 %): worse on the two sequences the issue names, so off. (With the
     # occlusion check on zero-mean halves too, which passes most T-junctions: KITTI 0.097,
-    # living room 0.095)
+    # living room 0.095.) Eight sequences, the same way: two corridors 0.50 / 0.67 of the
+    # centre rule's ATE, three living rooms 1.18-1.40, KITTI and two offices 0.91-1.09
     th_depth_baselines: float = 40.0  # "close" points: depth below this many baselines
     stereo_factor_baselines: float = 40.0  # local BA: observations further than this many
     # baselines are monocular factors: a fraction of a pixel of disparity error is a large
