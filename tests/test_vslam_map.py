@@ -564,6 +564,9 @@ def test_maps_a_rendered_stretch(stretch, tmp_path):
     seq = open_sequence(stretch)
     s = run_map(seq, tmp_path / "map", progress=False)
     assert s["lost_frames"] <= 2 and s["keyframes"] >= 5 and s["map_points"] > 500
+    # a rendered rig has no disparity offset: an estimate, if the map gives one, is not applied
+    off = s["disparity_offset"]
+    assert off["px"] == 0.0 and (not off["estimated"] or abs(off["estimate"]) < 0.05)
     m = s["metrics"]
     assert m["ate_se3"]["n"] >= 98
     length = seq.ground_truth().path_length()

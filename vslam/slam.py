@@ -123,6 +123,8 @@ def _run(seq, tracker, startup, out, max_frames, force, progress) -> dict:
                    loop_max_block_s=tracker.loop.max_block_s if tracker.loop else None,
                    loop_max_detect_s=tracker.loop.max_detect_s if tracker.loop else None,
                    loop_max_correct_s=tracker.loop.max_correct_s if tracker.loop else None,
+                   disparity_offset=tracker.offset_info
+                   or dict(px=0.0, estimated=False, keyframes=len(kfs)),
                    lost_frames=int(lost.sum()), resets=tracker.resets, startup_s=startup,
                    wall_s=wall,
                    ms_per_frame=1000 * wall / max(n, 1),
@@ -140,7 +142,7 @@ def _run(seq, tracker, startup, out, max_frames, force, progress) -> dict:
         origin = _map_in_world(seq, kfs)
         header = save_map(tmp / "saved.map", tracker, seq.camera, dict(
             source=dict(sequence=str(seq.path), kind=getattr(seq, "kind", None), frames=n),
-            T_world_map=origin))
+            T_world_map=origin, disparity_offset_px=tracker.disparity_offset))
         summary["map_id"] = header["map_id"]
         write_ply(tmp / "points.ply", tracker.map.xyz[tracker.map.live_points])
         for r, l in zip(rows, lost):

@@ -19,6 +19,7 @@ from .map import KeyFrame, Map
 from .optimize import (apply_ba, ba_problem, ba_result, ba_task, drop_gross_outliers,
                        drop_weak_points, solve_ba)
 from .pose import optimize_pose
+from .selfcal import apply_offset, disparity_residuals, estimate_offset
 from .triangulate import TriangulationParams, triangulate_pair
 
 OK, LOST, INIT = "tracking", "lost", "initialised"
@@ -78,6 +79,19 @@ class TrackerParams:
     # occlusion check on zero-mean halves too, which passes most T-junctions: KITTI 0.097,
     # living room 0.095.) Eight sequences, the same way: two corridors 0.50 / 0.67 of the
     # centre rule's ATE, three living rooms 1.18-1.40, KITTI and two offices 0.91-1.09
+    disparity_offset: float | None = None  # pixels added to every stereo disparity (a rig
+    # calibrated a little off; vslam.selfcal). None: read once from the map (below), and
+    # applied only if it is at least disparity_offset_min; a number: that, from the first
+    # frame (0 = none). KITTI seq1_51 reads +0.13 px at frame 12 and applies it: ATE without
+    # loop closing 0.074 -> 0.024-0.027 m over four runs (t_err 0.73 -> 0.61-0.63 %). The
+    # rendered rooms read +0.01-0.03 (not applied) or never gather enough; the corridors
+    # read +0.10 / +0.16 early (their true far-band offsets: +0.02-0.04), which moves their
+    # ATE less than their run-to-run spread
+    disparity_offset_min: float = 0.05  # an estimate smaller than this is not applied
+    disparity_offset_samples: int = 1000  # it is read at the first keyframe whose map has
+    # this many far stereo observations of well-triangulated points ...
+    disparity_offset_span: float = 10.0  # ... (observers at least this many baselines apart)
+    disparity_offset_keyframes: int = 60  # ... and given up after this many keyframes
     th_depth_baselines: float = 40.0  # "close" points: depth below this many baselines
     stereo_factor_baselines: float = 40.0  # local BA: observations further than this many
     # baselines are monocular factors: a fraction of a pixel of disparity error is a large
@@ -208,6 +222,10 @@ class Tracker:
         self.n_merged = 0  # duplicate points merged by it
         self.global_ba_info = None  # what the final global BA did (see finish)
         self.last_observations = None  # the last tracked frame's inliers (see refit_frame)
+        fixed = self.p.disparity_offset
+        self.disparity_offset = float(fixed) if fixed is not None else 0.0  # applied, pixels
+        self.offset_info = (dict(px=self.disparity_offset, estimated=False) if fixed is not None
+                            else None)  # what the self-calibration did (see _calibrate)
 
     # -----------------------------------------------------------------------------------------
     def _frame_features(self, left, right, fl=None):
@@ -225,6 +243,35 @@ class Tracker:
                                  repeat_gap=self.p.stereo_repeat_gap,
                                  window_mean=self.p.stereo_window_mean)
         return fl, ur, depth
+
+    def calibrated_stereo(self, fl, ur, depth):
+        """A frame's right-image x and stereo depth with the disparity offset applied (as
+        they are while it is 0)."""
+        if self.disparity_offset == 0.0:
+            return ur, depth
+        return apply_offset(fl.xy[:, 0], ur, depth, self.disparity_offset, self.cam.bf)
+
+    def _calibrate(self, frame_idx):
+        """Self-calibration (vslam.selfcal), once: at the first keyframe whose map gives
+        enough far observations, the disparity offset is read; if it is large enough it is
+        applied to every keyframe so far and every frame from now on."""
+        p, kfs = self.p, self.map.keyframes
+        res = disparity_residuals(kfs, self.map, self.cam, self.cam.fx / p.th_depth_baselines,
+                                  p.disparity_offset_span)
+        est = estimate_offset(res, p.disparity_offset_samples)
+        if est is None:
+            if len(kfs) >= p.disparity_offset_keyframes:
+                self.offset_info = dict(px=0.0, estimated=False, samples=int(len(res)),
+                                        keyframes=len(kfs))
+            return
+        apply = abs(est) >= p.disparity_offset_min
+        self.offset_info = dict(px=est if apply else 0.0, estimated=True, estimate=est,
+                                samples=int(len(res)), frame=int(frame_idx), keyframes=len(kfs))
+        if apply:
+            self.disparity_offset = est
+            for kf in kfs:  # in place: whoever holds these arrays sees the calibrated ones
+                kf.ur[:], kf.depth[:] = apply_offset(kf.xy[:, 0], kf.ur, kf.depth, est,
+                                                     self.cam.bf)
 
     def features_ahead(self, left, right) -> Future:
         """Start a frame's features (both images' ORB, stereo matching) in a background
@@ -375,6 +422,7 @@ class Tracker:
         # has that much longer before it is due (they never read the map)
         fl, ur, depth = (features.result() if features is not None
                          else self._frame_features(left, right))
+        ur, depth = self.calibrated_stereo(fl, ur, depth)
         self._poll_mapping()
         n_loops = len(self.loop.loops) if self.loop is not None else 0
         if self.loop is not None:
@@ -431,6 +479,8 @@ class Tracker:
             kf = self._new_keyframe(frame_idx, ts, T, fl, ur, depth, assoc)
             self.last_kf_time = ts
             self._local_mapping(kf)  # may move the keyframe now (synchronous) or later
+            if self.offset_info is None:
+                self._calibrate(frame_idx)
             self.T_last = kf.T_wc.copy()
             info["pose"] = kf.T_wc.copy()
             if self.loop is not None:

@@ -1,0 +1,97 @@
+"""Stereo self-calibration: a constant disparity offset, read from the map.
+
+A rectified stereo rig whose calibration is a little off measures every disparity a constant
+fraction of a pixel off. KITTI's factory calibration does (Krešo & Šegvić, "Improving the
+Egomotion Estimation by Correcting the Calibration Bias", VISAPP 2015): on seq1_51 our
+disparities read ~0.1 px short. Near points hardly notice (0.1 px of 50); far points do (0.1 px
+of 5 is 2 % of their depth), and a map point starts at its stereo depth, so the map — and the
+path through it — comes out a fraction of a percent too long (seq1_51: 0.43 % against
+ORB-SLAM3's 0.29 %).
+
+The map itself measures the offset. A far point that keyframes many baselines apart have seen
+has a depth from their parallax; the disparity that depth predicts in each keyframe, less the
+disparity stereo matching measured there, is the offset plus noise. Observations are picked
+by their *predicted* disparity (under ``max_disparity``): picking them by the measured one
+keeps those whose noise made them look further than they are (a bias of +0.02…+0.05 px on
+rendered rooms, whose true offset is ~0). Their trimmed mean is the estimate.
+
+It is not unbiased: a point's depth still leans on the stereo depth it started from, so the
+estimate follows about 60 % of an offset (KITTI seq1_51 reads +0.10 px as is, +0.045 once
++0.1 is applied), and on renders it reads −0.04…+0.04 early in a run (true offsets there:
+−0.04…+0.01 px). So it is read once, and applied only when it is clearly more than that
+(see ``TrackerParams.disparity_offset_min``).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def disparity_residuals(keyframes, mp, cam, max_disparity: float, min_span_baselines: float,
+                        max_reprojection_px: float = 1.5) -> np.ndarray:
+    """Predicted minus measured disparity (pixels) of stereo observations of live map points
+    whose predicted disparity is between 1 px and ``max_disparity``, whose observing
+    keyframes' centres span at least ``min_span_baselines`` baselines, and which reproject
+    within ``max_reprojection_px`` of their keypoint."""
+    if not keyframes:
+        return np.zeros(0)
+    n = mp.n_points
+    lo = np.full((n, 3), np.inf)
+    hi = np.full((n, 3), -np.inf)
+    obs = []
+    for kf in keyframes:
+        j = np.flatnonzero(kf.point_ids >= 0)
+        pid = kf.point_ids[j]
+        live = mp.alive[pid]
+        j, pid = j[live], pid[live]
+        C = kf.T_wc[:3, 3]
+        np.minimum.at(lo, pid, C)
+        np.maximum.at(hi, pid, C)
+        st = kf.ur[j] >= 0
+        obs.append((kf, j[st], pid[st]))
+    span = np.linalg.norm(hi - lo, axis=1) / cam.baseline
+    out = []
+    for kf, j, pid in obs:
+        keep = span[pid] >= min_span_baselines
+        j, pid = j[keep], pid[keep]
+        if not j.size:
+            continue
+        R, t = kf.T_wc[:3, :3], kf.T_wc[:3, 3]
+        Pc = (mp.xyz[pid] - t) @ R
+        z = Pc[:, 2]
+        front = z > 1e-6
+        j, Pc, z = j[front], Pc[front], z[front]
+        u = cam.fx * Pc[:, 0] / z + cam.cx
+        v = cam.fy * Pc[:, 1] / z + cam.cy
+        xy = kf.xy[j]
+        near = np.hypot(u - xy[:, 0], v - xy[:, 1]) < max_reprojection_px
+        predicted = cam.bf / z
+        band = near & (predicted >= 1.0) & (predicted < max_disparity)
+        out.append(predicted[band] - (xy[band, 0] - kf.ur[j[band]]))
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def estimate_offset(residuals: np.ndarray, min_samples: int, clip_px: float = 1.0):
+    """The offset (pixels to add to every measured disparity) as the mean of the residuals
+    clipped to ±``clip_px`` (gross mismatches count, but no more than that), or None with
+    fewer than ``min_samples`` residuals."""
+    if len(residuals) < min_samples:
+        return None
+    return float(np.mean(np.clip(residuals, -clip_px, clip_px)))
+
+
+def apply_offset(x_left: np.ndarray, ur: np.ndarray, depth: np.ndarray, offset: float,
+                 bf: float):
+    """Right-image x and stereo depth with ``offset`` pixels added to every disparity
+    (unmatched features, ur < 0, stay unmatched; a disparity the offset makes non-positive
+    loses its match). New arrays; the inputs are not touched."""
+    ur = np.array(ur, copy=True)
+    depth = np.array(depth, copy=True)
+    m = ur >= 0
+    d = x_left[m] - ur[m] + offset
+    ok = d > 0
+    idx = np.flatnonzero(m)
+    ur[idx[ok]] = (x_left[idx[ok]] - d[ok]).astype(ur.dtype)
+    depth[idx[ok]] = (bf / d[ok]).astype(depth.dtype)
+    ur[idx[~ok]] = -1
+    depth[idx[~ok]] = 0
+    return ur, depth
