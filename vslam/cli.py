@@ -178,7 +178,9 @@ def cmd_map_info(args) -> int:
     c = h["camera"]
     print(f"map {h['map_id']} ({h['format']} v{md.version}), created {h.get('created_iso')}")
     print(f"camera {c['width']}x{c['height']} fx={c['fx']:.3f} fy={c['fy']:.3f} "
-          f"cx={c['cx']:.3f} cy={c['cy']:.3f} baseline={c.get('baseline')}")
+          f"cx={c['cx']:.3f} cy={c['cy']:.3f} baseline={c.get('baseline')}"
+          + (f", disparity offset {h['disparity_offset_px']:+.3f} px"
+             if h.get("disparity_offset_px") else ""))
     print(f"{h['keyframes']} keyframes, {h['points']} map points, {h['observations']} "
           f"observations, {h['loops']} loops; place index: "
           f"{'yes' if 'voc_centres' in md.arrays else 'no'}")

@@ -55,15 +55,18 @@ def same_camera(a, b, tol: float = 1e-3, stereo: bool = True) -> bool:
 
 
 class Localizer:
-    def __init__(self, camera, mp, place, params: RelocParams | None = None, mono: bool = False):
+    def __init__(self, camera, mp, place, params: RelocParams | None = None, mono: bool = False,
+                 disparity_offset: float = 0.0):
         from .tracking import Tracker, TrackerParams
         self.p = params or RelocParams()
         self.mono = mono
         self.cam = camera
-        # the tracker's matching machinery, pointed at the loaded map (never at a file)
+        # the tracker's matching machinery, pointed at the loaded map (never at a file); its
+        # stereo disparities offset as the mapper's were (the map's self-calibration)
         self.t = Tracker(camera, TrackerParams(n_features=self.p.n_features, loop_closing=False,
                                                local_radius=self.p.local_radius,
-                                               mapping_after_frames=0))  # (no helper: no BA)
+                                               mapping_after_frames=0,  # (no helper: no BA)
+                                               disparity_offset=disparity_offset))
         self.t.map = mp
         self.mp, self.place = mp, place
         if place is not None:
@@ -82,9 +85,9 @@ class Localizer:
         :meth:`_stereo`)."""
         self._pair = None if self.mono or right is None else (left, right)
         if self._pair is not None and self.p.stereo_tracking:
-            fl, ur, _ = self.t._frame_features(left, right() if callable(right) else right)
+            fl, ur, depth = self.t._frame_features(left, right() if callable(right) else right)
             self._pair = None
-            return fl, ur
+            return fl, self.t.calibrated_stereo(fl, ur, depth)[0]
         fl = self.t.extract(left)
         return fl, np.full(len(fl), -1.0, np.float32)
 
@@ -94,8 +97,8 @@ class Localizer:
             return ur
         left, right = self._pair
         self._pair = None
-        _, ur, _ = self.t._frame_features(left, right() if callable(right) else right, fl=fl)
-        return ur
+        _, ur, depth = self.t._frame_features(left, right() if callable(right) else right, fl=fl)
+        return self.t.calibrated_stereo(fl, ur, depth)[0]
 
     def _local_points(self):
         """The points of the reference keyframe, its best covisible keyframes and its
@@ -226,7 +229,11 @@ def run_relocalize(map_path, seq, out, mono: bool = False, allow_other_camera: b
     mp, place = unpack_map(md)
     if not mp.keyframes:
         raise VslamError(f"{map_path}: the map has no keyframes")
-    loc = Localizer(seq.camera if allow_other_camera else map_cam, mp, place, params, mono)
+    # the mapper's disparity offset belongs to its rig: not carried to another camera
+    offset = (float(md.header.get("disparity_offset_px", 0.0))
+              if same_camera(map_cam, seq.camera) else 0.0)
+    loc = Localizer(seq.camera if allow_other_camera else map_cam, mp, place, params, mono,
+                    offset)
     if not 0 <= start < len(seq):
         raise VslamError(f"--start {start}: the sequence has {len(seq)} frames")
     stop = len(seq) if max_frames is None else min(len(seq), start + max_frames)
