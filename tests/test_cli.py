@@ -85,6 +85,22 @@ def test_counts_under_their_minimum_are_one_line_errors(tiny_render, tmp_path, c
         assert not (tmp_path / "o").exists()
 
 
+def test_map_disparity_offset_option(tiny_render, tmp_path, capsys):
+    """``vslam map --disparity-offset``: pixels or 'auto'; anything else (a word, nan, more
+    than 5 px) is a one-line error, exit status 2, nothing written."""
+    seq, out = str(tiny_render), str(tmp_path / "o")
+    for bad in ("x", "nan", "12"):
+        rc = vslam_main(["map", seq, "--out", out, "--disparity-offset", bad])
+        err = capsys.readouterr().err
+        assert rc == 2 and err.count("\n") == 1 and "--disparity-offset" in err, bad
+        assert not (tmp_path / "o").exists()
+    assert vslam_main(["map", seq, "--out", out, "--disparity-offset", "0.2", "--quiet",
+                       "--no-loops", "--max-frames", "12"]) == 0
+    assert "disparity offset +0.200 px (given)" in capsys.readouterr().out
+    stats = json.loads((tmp_path / "o" / "stats.json").read_text())
+    assert stats["summary"]["disparity_offset"] == dict(px=0.2, estimated=False)
+
+
 def test_library_counts_under_their_minimum_raise(tiny_render, tmp_path):
     """The library refuses them too, before any work or output (not numpy's error on an empty
     frame list)."""

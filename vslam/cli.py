@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -86,13 +87,30 @@ def cmd_map(args) -> int:
     from .tracking import TrackerParams
     _at_least(args.features, "--features", 100)
     _at_least(args.max_frames, "--max-frames", 1)
+    offset = None
+    if args.disparity_offset != "auto":
+        try:
+            offset = float(args.disparity_offset)
+        except ValueError:
+            raise VslamError(f"--disparity-offset {args.disparity_offset}: give pixels "
+                             f"(0 = none) or 'auto'") from None
+        if not math.isfinite(offset) or abs(offset) > 5:
+            raise VslamError(f"--disparity-offset {args.disparity_offset}: pixels between "
+                             f"-5 and 5, or 'auto'")
     seq = open_sequence(args.seq, settings=args.settings)
     s = run_map(seq, args.out, TrackerParams(n_features=args.features,
-                                             loop_closing=not args.no_loops),
+                                             loop_closing=not args.no_loops,
+                                             disparity_offset=offset),
                 max_frames=args.max_frames, force=args.force, progress=not args.quiet)
     print(f"{s['frames']} frames, {s['keyframes']} keyframes, {s['map_points']} map points, "
           f"{s['lost_frames']} lost; {s['ms_per_frame']:.0f} ms/frame, "
           f"peak RSS {s['peak_rss_mb']:.0f} MB")
+    off = s["disparity_offset"]
+    if off.get("estimated"):
+        print(f"disparity offset read at frame {off['frame']}: {off['estimate']:+.3f} px, "
+              + ("applied" if off["px"] else "too small to apply"))
+    elif off["px"]:
+        print(f"disparity offset {off['px']:+.3f} px (given)")
     m = s.get("metrics")
     if m:
         k = m["kitti"]
@@ -298,6 +316,10 @@ def build_parser() -> argparse.ArgumentParser:
     mp.add_argument("--features", type=int, default=2000)
     mp.add_argument("--max-frames", type=int, default=None)
     mp.add_argument("--no-loops", action="store_true", help="no loop closing (odometry only)")
+    mp.add_argument("--disparity-offset", default="auto", metavar="PX|auto",
+                    help="pixels added to every stereo disparity (a rig calibrated a little "
+                    "off); 'auto' (default): read once from the map and applied if it is "
+                    "0.05 px or more; 0: none")
     mp.add_argument("--force", action="store_true")
     mp.add_argument("--quiet", action="store_true")
     mp.set_defaults(func=cmd_map)
