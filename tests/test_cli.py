@@ -101,6 +101,22 @@ def test_map_disparity_offset_option(tiny_render, tmp_path, capsys):
     assert stats["summary"]["disparity_offset"] == dict(px=0.2, estimated=False)
 
 
+def test_relocalizing_in_a_map_without_place_index_is_a_one_line_error(tiny_render, tmp_path,
+                                                                        capsys):
+    """A map made with --no-loops has no place index; relocalization cannot find its first
+    pose there. It used to run and report every frame lost; now it says why, exit status 2,
+    nothing written."""
+    seq = str(tiny_render)
+    assert vslam_main(["map", seq, "--out", str(tmp_path / "m"), "--no-loops", "--quiet",
+                       "--max-frames", "12"]) == 0
+    capsys.readouterr()
+    rc = vslam_main(["relocalize", seq, "--map", str(tmp_path / "m" / "saved.map"),
+                     "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "no place-recognition index" in err
+    assert not (tmp_path / "r").exists()
+
+
 def test_library_counts_under_their_minimum_raise(tiny_render, tmp_path):
     """The library refuses them too, before any work or output (not numpy's error on an empty
     frame list)."""

@@ -315,7 +315,8 @@ def build_parser() -> argparse.ArgumentParser:
     mp.add_argument("--settings", default=None, help="ORB-SLAM2 settings YAML (camera)")
     mp.add_argument("--features", type=int, default=2000)
     mp.add_argument("--max-frames", type=int, default=None)
-    mp.add_argument("--no-loops", action="store_true", help="no loop closing (odometry only)")
+    mp.add_argument("--no-loops", action="store_true", help="no loop closing (odometry only; "
+                    "the map gets no place index, so it cannot be relocalized in)")
     mp.add_argument("--disparity-offset", default="auto", metavar="PX|auto",
                     help="pixels added to every stereo disparity (a rig calibrated a little "
                     "off); 'auto' (default): read once from the map and applied if it is "

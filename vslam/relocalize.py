@@ -229,6 +229,10 @@ def run_relocalize(map_path, seq, out, mono: bool = False, allow_other_camera: b
     mp, place = unpack_map(md)
     if not mp.keyframes:
         raise VslamError(f"{map_path}: the map has no keyframes")
+    if place is None:  # (the first frame has no pose to track from: it must be recognised)
+        raise VslamError(f"{map_path}: the map has no place-recognition index (it was made "
+                         f"with --no-loops), which relocalization needs to find its first "
+                         f"pose; map again without --no-loops")
     # the mapper's disparity offset belongs to its rig: not carried to another camera
     offset = (float(md.header.get("disparity_offset_px", 0.0))
               if same_camera(map_cam, seq.camera) else 0.0)
