@@ -34,21 +34,26 @@ def disparity_residuals(keyframes, mp, cam, max_disparity: float, min_span_basel
     within ``max_reprojection_px`` of their keypoint."""
     if not keyframes:
         return np.zeros(0)
-    n = mp.n_points
-    lo = np.full((n, 3), np.inf)
-    hi = np.full((n, 3), -np.inf)
-    obs = []
+    obs, pids, centres = [], [], []
     for kf in keyframes:
         j = np.flatnonzero(kf.point_ids >= 0)
         pid = kf.point_ids[j]
         live = mp.alive[pid]
         j, pid = j[live], pid[live]
-        C = kf.T_wc[:3, 3]
-        np.minimum.at(lo, pid, C)
-        np.maximum.at(hi, pid, C)
+        pids.append(pid)
+        centres.append(np.broadcast_to(kf.T_wc[:3, 3], (pid.size, 3)))
         st = kf.ur[j] >= 0
         obs.append((kf, j[st], pid[st]))
-    span = np.linalg.norm(hi - lo, axis=1) / cam.baseline
+    # the spread of each point's observers' centres (bounding box diagonal), in baselines
+    pid_all = np.concatenate(pids)
+    order = np.argsort(pid_all, kind="stable")
+    pid_all = pid_all[order]
+    C_all = np.concatenate(centres)[order]
+    span = np.zeros(mp.n_points)
+    if pid_all.size:
+        starts = np.r_[0, np.flatnonzero(np.diff(pid_all)) + 1]
+        box = np.maximum.reduceat(C_all, starts) - np.minimum.reduceat(C_all, starts)
+        span[pid_all[starts]] = np.linalg.norm(box, axis=1) / cam.baseline
     out = []
     for kf, j, pid in obs:
         keep = span[pid] >= min_span_baselines

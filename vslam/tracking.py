@@ -84,9 +84,12 @@ class TrackerParams:
     # applied only if it is at least disparity_offset_min; a number: that, from the first
     # frame (0 = none). KITTI seq1_51 reads +0.13 px at frame 12 and applies it: ATE without
     # loop closing 0.074 -> 0.024-0.027 m over four runs (t_err 0.73 -> 0.61-0.63 %). The
-    # rendered rooms read +0.01-0.03 (not applied) or never gather enough; the corridors
-    # read +0.10 / +0.16 early (their true far-band offsets: +0.02-0.04), which moves their
-    # ATE less than their run-to-run spread
+    # rendered rooms read +0.01-0.03 (not applied) or never gather enough. The corridors
+    # read +0.10 / +0.16 at their tenth keyframe, where rendered depth says +0.03 / +0.06
+    # would be right (a young map's far points sit 0.07-0.08 px too near): without loop
+    # closing their ATE moves less than its run-to-run spread, but with it, where the rest
+    # of the error is small, it doubles to quadruples (seed 9: 0.017 -> 0.036 m, seed 51:
+    # 0.010-0.012 -> 0.042-0.045). --disparity-offset 0 turns it off
     disparity_offset_min: float = 0.05  # an estimate smaller than this is not applied
     disparity_offset_samples: int = 1000  # it is read at the first keyframe whose map has
     # this many far stereo observations of well-triangulated points ...
