@@ -15,11 +15,18 @@ by their *predicted* disparity (under ``max_disparity``): picking them by the me
 keeps those whose noise made them look further than they are (a bias of +0.02…+0.05 px on
 rendered rooms, whose true offset is ~0). Their trimmed mean is the estimate.
 
-It is not unbiased: a point's depth still leans on the stereo depth it started from, so the
-estimate follows about 60 % of an offset (KITTI seq1_51 reads +0.10 px as is, +0.045 once
-+0.1 is applied), and on renders it reads −0.04…+0.04 early in a run (true offsets there:
-−0.04…+0.01 px). So it is read once, and applied only when it is clearly more than that
-(see ``TrackerParams.disparity_offset_min``).
+It is not unbiased. A point's depth still leans on the stereo depth it started from, so the
+estimate follows about 60-70 % of an offset (KITTI seq1_51 reads +0.10 px as is, +0.045 once
++0.1 is applied). And the map's own errors read as an offset: the rendered rooms read
++0.01…+0.03 (true far-band offsets there −0.01…+0.01 px); the rendered corridors read
++0.10…+0.16 at their tenth keyframe, where rendered depth says +0.03…+0.06 would be right (their
+young maps' far points sit 0.07-0.08 px too near), falling to +0.04 as the map matures. So it
+is read once, early (KITTI needs it from frame 12 on), and applied only from
+``TrackerParams.disparity_offset_min`` up. Variants that were measured and did not separate the
+corridors from KITTI: points made from two keyframes only, only points beyond 80 baselines, a
+wider observer span or ray parallax, a second reading at twice the keyframes that must agree,
+and re-reading the loop-closed map before the final global BA (which then follows whatever
+offset it is given: the reading goes to 0 wherever it starts).
 """
 from __future__ import annotations
 
