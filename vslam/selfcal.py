@@ -72,10 +72,8 @@ def disparity_residuals(keyframes, mp, cam, max_disparity: float, min_span_basel
         z = Pc[:, 2]
         front = z > 1e-6
         j, Pc, z = j[front], Pc[front], z[front]
-        u = cam.fx * Pc[:, 0] / z + cam.cx
-        v = cam.fy * Pc[:, 1] / z + cam.cy
         xy = kf.xy[j]
-        near = np.hypot(u - xy[:, 0], v - xy[:, 1]) < max_reprojection_px
+        near = np.linalg.norm(cam.project(Pc) - xy, axis=1) < max_reprojection_px
         predicted = cam.bf / z
         band = near & (predicted >= 1.0) & (predicted < max_disparity)
         out.append(predicted[band] - (xy[band, 0] - kf.ur[j[band]]))
