@@ -603,6 +603,35 @@ def test_features_made_ahead_track_as_features_made_in_track(stretch):
     assert all(a is not None and np.array_equal(a, b) for a, b in zip(p0, p1))
 
 
+def test_first_frame_in_a_turn_is_not_taken_for_a_sideways_step(tmp_path):
+    """The frame after initialisation has no velocity; the zero-motion search then looks in a
+    wide window, and a 3° turn (about 30 px here) fits a sideways step nearly as well. This
+    start (living room, 1.5 m/s, 15 fps) once put frame 1 7 cm and 0.5° off, and the whole run
+    followed. Descriptor PnP's pose, independent of the guess, now wins there; with the check
+    off (``init_agree=0``) the old start comes back, so the test can tell the two apart."""
+    from vslam.geometry import rotation_angle
+    from vslam.synth import SynthOptions, render_sequence
+    from vslam.tracking import Tracker, TrackerParams
+    out = tmp_path / "seq"
+    render_sequence(out, SynthOptions(width=640, height=480, laps=1, fps=15, speed=1.5,
+                                      seed=123, noise=1.5, max_frames=2), progress=False)
+    seq = open_sequence(out)
+    gt = seq.ground_truth()
+    truth = inv_pose(gt.poses[0]) @ gt.poses[1]
+    err = {}
+    for agree in (0.8, 0.0):
+        t = Tracker(seq.camera, TrackerParams(loop_closing=False, mapping_after_frames=0,
+                                              init_agree=agree))
+        for i in range(2):
+            f = seq[i]
+            info = t.track(i, f.timestamp, f.left_gray, f.right_gray)
+        t.finish()
+        E = inv_pose(truth) @ info["pose"]
+        err[agree] = (np.linalg.norm(E[:3, 3]), np.degrees(rotation_angle(E[:3, :3])), info["stage"])
+    assert err[0.8][2] == "pnp" and err[0.8][0] < 0.01 and err[0.8][1] < 0.2
+    assert err[0.0][0] > 0.04  # the guess's basin: what the check is there for
+
+
 def test_black_frame_does_not_crash(stretch, tmp_path):
     """A dropped (black) frame in the middle: marked lost, tracking recovers afterwards."""
     import shutil

@@ -16,8 +16,8 @@ from . import features, pose, triangulate
 from .features import Features, ORBExtractor, ORBParams, stereo_match
 from .geometry import inv_pose, rigid, rotation_angle
 from .map import KeyFrame, Map
-from .optimize import (apply_ba, ba_problem, ba_result, ba_task, drop_gross_outliers,
-                       drop_weak_points, solve_ba)
+from .optimize import (CHI2_MONO, CHI2_STEREO, apply_ba, ba_problem, ba_result, ba_task,
+                       drop_gross_outliers, drop_weak_points, reprojection_chi2, solve_ba)
 from .pose import optimize_pose
 from .selfcal import apply_offset, disparity_residuals, estimate_offset
 from .triangulate import TriangulationParams, triangulate_pair
@@ -106,6 +106,8 @@ class TrackerParams:
     ba_pose_prior_m: float = 0.1  # ... sigmas in degrees and metres. Lap-1 ATE without / with
     # (max turn 2° / 1°): corridor 0.91 / 0.24 / 0.10 m, KITTI seq1_51 0.085 (no BA re-solved),
     # living room 0.039 / 0.042 / 0.043, office 0.097 / 0.095 / 0.095
+    init_agree: float = 0.8  # the frame after (re)initialisation: descriptor PnP's pose
+    # replaces the zero-motion search's unless that explains this fraction of PnP's inliers
     motion_radius: float = 15.0  # frame-to-frame search radius, pixels at level 0
     local_radius: float = 4.0  # local-map search radius from the tracked pose, pixels at level 0
     max_hamming: int = 80  # max Hamming distance of a projection match
@@ -392,6 +394,29 @@ class Tracker:
         out[m[~inl]] = -1
         return T, m[inl], out
 
+    def _explains(self, T, fl, ur, assoc, inl):
+        """The fraction of the associations ``inl`` (features; ``assoc`` their points) that
+        are inliers under the pose ``T`` (95 % chi², stereo where matched)."""
+        if inl.size == 0:
+            return 0.0
+        chi2, st = reprojection_chi2(inv_pose(T), self.map.xyz[assoc[inl]],
+                                     fl.xy[inl].astype(np.float64), ur[inl].astype(np.float64),
+                                     self.inv_sigma2[fl.octave[inl]], self.cam)
+        return float(np.mean(chi2 < np.where(st, CHI2_STEREO, CHI2_MONO)))
+
+    def _track_pnp(self, fl, ur, depth):
+        """Pose by descriptor matching + PnP-RANSAC against the local map, then the local
+        map searched from it: (pose, inlier features, assoc), or (None, no inliers, None)."""
+        none = (None, np.zeros(0, int), None)
+        res = self._pnp(fl, ur, depth, self.map.points_of(self._local_keyframes()))
+        if res is None:
+            return none
+        T, assoc = res
+        T, inl, assoc = self._pose_from_assoc(T, fl, ur, assoc)
+        if inl.size < 10:
+            return none
+        return self._track_local_map(T, fl, ur, assoc)
+
     def _pnp(self, fl, ur, depth, local_pts):
         """Relocalise against the local map by descriptor matching + PnP-RANSAC."""
         res = pnp_from_descriptors(fl, self.map, local_pts, self.cam.K, ratio=0.8,
@@ -450,17 +475,27 @@ class Tracker:
         info["stage"] = "motion" if T is not None else "pnp"
         if T is not None:
             info["n_motion"] = int((assoc >= 0).sum())
-        if T is None:
-            local_pts = self.map.points_of(self._local_keyframes())
-            res = self._pnp(fl, ur, depth, local_pts)
-            if res is not None:
-                T, assoc = res
-                T, inl, assoc = self._pose_from_assoc(T, fl, ur, assoc)
-                if inl.size < 10:
-                    T = None
         inl = np.zeros(0, int)
         if T is not None:
             T, inl, assoc = self._track_local_map(T, fl, ur, assoc)
+        if T is None or self.state == INIT:
+            # no motion guess, or none to trust: the first frame after (re)initialisation
+            # has no velocity, and a turn then (tens of pixels) is as well explained by a
+            # sideways step in the wide window it searches (a living room at 1.5 m/s: 2.1°
+            # and 11 cm off, 231 inliers, against 591 at the true pose). Descriptor matching
+            # does not depend on the guess. Its pose replaces the guess's where it has more
+            # local-map inliers and the guess's pose is in another basin: it explains under
+            # ``init_agree`` of them (0.24 and 0.41 in the two wrong starts seen; 0.99 or
+            # more wherever the two agreed, where the guess's pose stays)
+            visible = self.map.visible.copy() if T is not None else None
+            T_p, inl_p, assoc_p = self._track_pnp(fl, ur, depth)
+            if T_p is not None and inl_p.size > inl.size and (
+                    T is None or self._explains(T, fl, ur, assoc_p, inl_p) < self.p.init_agree):
+                T, inl, assoc = T_p, inl_p, assoc_p
+                info["stage"] = "pnp"
+            elif visible is not None:  # the search not taken leaves no trace
+                self.map.visible = visible
+        if T is not None:
             info["n_local"] = int(inl.size)
         if inl.size < self.p.min_inliers:
             self.state = LOST
