@@ -392,6 +392,28 @@ def test_global_ba_leaves_out_what_would_make_it_indeterminate():
     assert len(weak.kf) == len(prob.kf) - 3
 
 
+
+def test_a_window_with_nothing_held_gives_no_problem_rather_than_a_crash():
+    """A local BA window whose points are all monocular rays of almost no parallax (a
+    5 cm-baseline office once made one): the filters leave nothing, and say so with None
+    (they used to raise on an empty problem and end the run)."""
+    from vslam.map import Map
+    from vslam.optimize import ba_problem, drop_gross_outliers, drop_weak_points
+    rng = np.random.default_rng(7)
+    cam, _ = _scene(rng, 1)
+    Pw = np.c_[rng.uniform(-5, 5, 30), rng.uniform(-2, 2, 30), rng.uniform(80, 100, 30)]
+    mp = Map()
+    ids = mp.add_points(Pw, np.zeros((len(Pw), 32), np.uint8), 0)
+    kfs = []
+    for k in range(2):
+        T = make_pose(np.eye(3), [0.05 * k, 0, 0])
+        uv, ur = _observe(cam, T, Pw, rng, noise=0.3)
+        kfs.append(_keyframe(mp, k, T, uv, np.full_like(ur, -1.0), ids.copy()))
+    prob = ba_problem(kfs, {0}, mp)
+    assert prob is not None and len(prob.kf) == 60
+    assert drop_weak_points(prob) is None
+    assert drop_gross_outliers(prob, cam, np.ones(8)) is None
+
 def test_far_observations_become_monocular_factors():
     """``min_disparity``: an observation under it keeps only its left-image position."""
     from vslam.map import Map

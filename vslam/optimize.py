@@ -120,12 +120,13 @@ def ba_problem(kfs, fixed_ids: set, mp, points: np.ndarray | None = None,
 
 def drop_gross_outliers(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
                         factor: float = 20.0, max_depth: float = np.inf,
-                        min_parallax_deg: float = 1.0) -> BAProblem:
+                        min_parallax_deg: float = 1.0) -> BAProblem | None:
     """``prob`` without the observations whose reprojection error is over ``factor`` times the
     outlier threshold, whose point is behind the camera or further than ``max_depth``, and then
     those of the weak points left (see :func:`drop_weak_points`). A large problem assembled
     from a whole map after pose-graph corrections has some, and a few of them can stop
-    Levenberg–Marquardt from taking any step. Keyframes left without observations go too."""
+    Levenberg–Marquardt from taking any step. Keyframes left without observations go too;
+    None when no observation is left."""
     keep = np.ones(len(prob.kf), bool)
     where = np.searchsorted(prob.points, prob.pid)
     for k, T in prob.poses.items():
@@ -138,11 +139,11 @@ def drop_gross_outliers(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
     return _keep_observations(prob, keep & _held_points(prob, keep, min_parallax_deg))
 
 
-def drop_weak_points(prob: BAProblem, min_parallax_deg: float = 1.0) -> BAProblem:
+def drop_weak_points(prob: BAProblem, min_parallax_deg: float = 1.0) -> BAProblem | None:
     """``prob`` without the points that one observation, or monocular rays under
     ``min_parallax_deg`` apart, are all that fix (two-view points of almost no parallax drift
     out to kilometres and leave the system indeterminate; LM rejects try after try on them).
-    Keyframes left without observations go too."""
+    Keyframes left without observations go too; None when no point is held."""
     keep = np.ones(len(prob.kf), bool)
     return _keep_observations(prob, _held_points(prob, keep, min_parallax_deg))
 
@@ -170,9 +171,12 @@ def _held_points(prob: BAProblem, keep: np.ndarray, min_parallax_deg: float) -> 
 
 
 def _keep_observations(prob: BAProblem, keep: np.ndarray) -> BAProblem:
-    """``prob`` with only the ``keep`` observations (itself when all are kept)."""
+    """``prob`` with only the ``keep`` observations (itself when all are kept, None when
+    none is)."""
     if keep.all():
         return prob
+    if not keep.any():
+        return None
     pts = np.unique(prob.pid[keep])
     seen = set(np.unique(prob.kf[keep]).tolist())
     fixed = {k for k in prob.fixed if k in seen} or {min(seen)}

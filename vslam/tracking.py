@@ -624,6 +624,8 @@ class Tracker:
             return
         if self.p.ba_min_parallax_deg > 0:
             prob = drop_weak_points(prob, self.p.ba_min_parallax_deg)
+            if prob is None:  # nothing the window sees is held well enough to solve for
+                return
         args = (prob, self.cam, self.inv_sigma2, 8,
                 (self.p.ba_pose_prior_deg, self.p.ba_pose_prior_m, self.p.ba_max_turn_deg)
                 if self.p.ba_pose_prior_deg > 0 else None, self.p.ba_relative_tol,
@@ -816,6 +818,9 @@ class Tracker:
         n_obs = int(prob.kf.size)
         max_depth = self.p.global_ba_max_depth_baselines * self.cam.baseline
         prob = drop_gross_outliers(prob, self.cam, self.inv_sigma2, max_depth=max_depth)
+        if prob is None:
+            return dict(done=False, reason="no observations left after gross outliers",
+                        seconds=time.perf_counter() - t0)
         # Marquardt's scaled damping: with λ·I, LM rejected step after step on corridor 3 laps
         # (λ up to 1e3-1e4; 2 iterations, 97 s, error 6.8e5 -> 4.6e5); scaled, every
         # iteration's first or second try is taken (3 iterations, 38 s, -> 2.4e5)
