@@ -90,7 +90,12 @@ class TrackerParams:
     # closing their ATE moves less than its run-to-run spread, but with it, where the rest
     # of the error is small, it doubles to quadruples (seed 9: 0.017 -> 0.036 m, seed 51:
     # 0.010-0.012 -> 0.042-0.045). --disparity-offset 0 turns it off
-    disparity_offset_min: float = 0.05  # an estimate smaller than this is not applied
+    disparity_offset_min: float = 0.1  # an estimate smaller than this is not applied: up to
+    # about 0.1 px is what a young map's own error reads on rendered rigs, which need none
+    # (corridors seed 9 +0.096, seed 88 +0.092 where ~+0.03 is right; rooms +0.01-0.03).
+    # KITTI seq1_51 reads +0.114-0.135 over eight runs (seven with 1.2 % of stereo matches
+    # dropped at random). 0.05 / 0.1, with loops: corridor seed 9 0.037 / 0.020 m (ORB-SLAM3
+    # 0.034-0.098), seed 88 0.039 / 0.028; seed 51 reads +0.159 and still applies it
     disparity_offset_samples: int = 1000  # it is read at the first keyframe whose map has
     # this many far stereo observations of well-triangulated points ...
     disparity_offset_span: float = 10.0  # ... (observers at least this many baselines apart)
