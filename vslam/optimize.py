@@ -40,6 +40,13 @@ def reprojection_chi2(T_cw, pts_w, uv, ur, inv_sigma2, cam):
     return chi2, st
 
 
+def reprojection_inliers(T_cw, pts_w, uv, ur, inv_sigma2, cam) -> np.ndarray:
+    """Per observation: in front of the camera and within the 95 % chi² bound (stereo rows,
+    ur >= 0, with 3 degrees of freedom, the others with 2)."""
+    chi2, st = reprojection_chi2(T_cw, pts_w, uv, ur, inv_sigma2, cam)
+    return chi2 < np.where(st, CHI2_STEREO, CHI2_MONO)
+
+
 @dataclass
 class BAProblem:
     """A snapshot of one local BA: plain arrays, so it can be solved in another thread while

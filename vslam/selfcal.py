@@ -23,11 +23,12 @@ estimate follows about 60-70 % of an offset (KITTI seq1_51 reads +0.10 px as is,
 young maps' far points sit 0.07-0.08 px too near), falling to +0.04 as the map matures. So it
 is read once, early (KITTI needs it from frame 12 on), and applied only from
 ``TrackerParams.disparity_offset_min`` (0.1 px, about the largest reading a rendered rig that
-needs none gives: corridors +0.09…+0.10; one corridor's +0.16 still passes) up. Variants that were measured and did not separate the
-corridors from KITTI: points made from two keyframes only, only points beyond 80 baselines, a
-wider observer span or ray parallax, a second reading at twice the keyframes that must agree,
-and re-reading the loop-closed map before the final global BA (which then follows whatever
-offset it is given: the reading goes to 0 wherever it starts).
+needs none gives: corridors +0.09…+0.10; one corridor's +0.16 still passes) up. Variants that
+were measured and did not separate the corridors from KITTI: points made from two keyframes
+only, only points beyond 80 baselines, a wider observer span or ray parallax, a second reading
+at twice the keyframes that must agree, and re-reading the loop-closed map before the final
+global BA (which then follows whatever offset it is given: the reading goes to 0 wherever it
+starts).
 """
 from __future__ import annotations
 

@@ -16,8 +16,8 @@ from . import features, pose, triangulate
 from .features import Features, ORBExtractor, ORBParams, stereo_match
 from .geometry import inv_pose, rigid, rotation_angle
 from .map import KeyFrame, Map
-from .optimize import (CHI2_MONO, CHI2_STEREO, apply_ba, ba_problem, ba_result, ba_task,
-                       drop_gross_outliers, drop_weak_points, reprojection_chi2, solve_ba)
+from .optimize import (apply_ba, ba_problem, ba_result, ba_task, drop_gross_outliers,
+                       drop_weak_points, reprojection_inliers, solve_ba)
 from .pose import optimize_pose
 from .selfcal import apply_offset, disparity_residuals, estimate_offset
 from .triangulate import TriangulationParams, triangulate_pair
@@ -404,34 +404,25 @@ class Tracker:
         are inliers under the pose ``T`` (95 % chi², stereo where matched)."""
         if inl.size == 0:
             return 0.0
-        chi2, st = reprojection_chi2(inv_pose(T), self.map.xyz[assoc[inl]],
-                                     fl.xy[inl].astype(np.float64), ur[inl].astype(np.float64),
-                                     self.inv_sigma2[fl.octave[inl]], self.cam)
-        return float(np.mean(chi2 < np.where(st, CHI2_STEREO, CHI2_MONO)))
+        return float(np.mean(reprojection_inliers(
+            inv_pose(T), self.map.xyz[assoc[inl]], fl.xy[inl].astype(np.float64),
+            ur[inl].astype(np.float64), self.inv_sigma2[fl.octave[inl]], self.cam)))
 
-    def _track_pnp(self, fl, ur, depth):
+    def _track_pnp(self, fl, ur):
         """Pose by descriptor matching + PnP-RANSAC against the local map, then the local
         map searched from it: (pose, inlier features, assoc), or (None, no inliers, None)."""
         none = (None, np.zeros(0, int), None)
-        res = self._pnp(fl, ur, depth, self.map.points_of(self._local_keyframes()))
+        res = pnp_from_descriptors(fl, self.map, self.map.points_of(self._local_keyframes()),
+                                   self.cam.K, ratio=0.8, min_matches=15)
         if res is None:
             return none
-        T, assoc = res
+        T, qi, pi = res
+        assoc = np.full(len(fl), -1)
+        assoc[qi] = pi
         T, inl, assoc = self._pose_from_assoc(T, fl, ur, assoc)
         if inl.size < 10:
             return none
         return self._track_local_map(T, fl, ur, assoc)
-
-    def _pnp(self, fl, ur, depth, local_pts):
-        """Relocalise against the local map by descriptor matching + PnP-RANSAC."""
-        res = pnp_from_descriptors(fl, self.map, local_pts, self.cam.K, ratio=0.8,
-                                   min_matches=15)
-        if res is None:
-            return None
-        T, qi, pi = res
-        assoc = np.full(len(fl), -1)
-        assoc[qi] = pi
-        return T, assoc
 
     # -----------------------------------------------------------------------------------------
     def _initialise(self, frame_idx, ts, fl, ur, depth, T_wc):
@@ -493,7 +484,7 @@ class Tracker:
             # ``init_agree`` of them (0.24 and 0.41 in the two wrong starts seen; 0.99 or
             # more wherever the two agreed, where the guess's pose stays)
             visible = self.map.visible.copy() if T is not None else None
-            T_p, inl_p, assoc_p = self._track_pnp(fl, ur, depth)
+            T_p, inl_p, assoc_p = self._track_pnp(fl, ur)
             if T_p is not None and inl_p.size > inl.size and (
                     T is None or self._explains(T, fl, ur, assoc_p, inl_p) < self.p.init_agree):
                 T, inl, assoc = T_p, inl_p, assoc_p

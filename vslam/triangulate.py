@@ -19,7 +19,7 @@ from numba import njit
 
 from .features import hamming256
 from .geometry import inv_pose
-from .optimize import CHI2_MONO, CHI2_STEREO, _hat, reprojection_chi2
+from .optimize import _hat, reprojection_inliers
 
 
 @dataclass
@@ -158,6 +158,5 @@ def _reprojects(kf, idx, X, cam, scales):
     """In front of the camera and within the 95 % chi² bound of its level (stereo where the
     feature has a right-image match)."""
     inv_s2 = 1.0 / scales[kf.octave[idx]].astype(np.float64) ** 2
-    chi2, st = reprojection_chi2(inv_pose(kf.T_wc), X, kf.xy[idx].astype(np.float64),
-                                 kf.ur[idx].astype(np.float64), inv_s2, cam)
-    return chi2 < np.where(st, CHI2_STEREO, CHI2_MONO)
+    return reprojection_inliers(inv_pose(kf.T_wc), X, kf.xy[idx].astype(np.float64),
+                                kf.ur[idx].astype(np.float64), inv_s2, cam)
