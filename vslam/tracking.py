@@ -169,10 +169,13 @@ class TrackerParams:
     # keyframe ATE after round 1 / 2 / 3: 0.0254 / 0.0208 / 0.0194 m (10, 8, 5 iterations);
     # all frames, 2 rounds: 0.0201 m, 3 rounds: 0.0175 m (one run each; ~8 s more at the end)
     global_ba_max_depth_baselines: float = 1000.0  # points further away are left out of it
-    global_ba_lambda_min: float = 1e-4  # its LM damping never goes lower: steps at 1e-5-1e-6
-    # were rejected again and again (model fidelity -5 to -56), each try a full solve.
-    # Round 1 of the corridor's (3 laps, 540k observations): 0 / 1e-4: 158 / 132 s, final
-    # error 272.0k / 266.4k; living room 3 laps: 2.9 / 2.0 s, 21242 / 21247
+    global_ba_lambda_min: float = 1e-6  # its LM damping never goes lower. Marquardt's
+    # damping scales with the Hessian's diagonal, so a floor of 1e-4 held back the map's
+    # slow bends (long chains of keyframes) that loops put right. Keyframe ATE after the
+    # global BA, one tracked map each, floor 1e-4 / 1e-6 (10 iterations): corridor seed 9
+    # 0.0219 / 0.0144 m (25 / 27 s), corridor seed 51 0.047 / 0.037, office seed 41 0.053 /
+    # 0.045, n3 0.028 / 0.019 (79 / 63 s), living room 0.0206 / 0.0209; 1e-8: as 1e-6.
+    # (With Marquardt's λ·I before, steps under 1e-4 were rejected again and again.)
     loop: object = None  # LoopParams (None = defaults)
     mapping_after_frames: int = 1  # local BA solved in the helper process (vslam.worker),
     # beside tracking, and applied just before this many more frames are tracked (once
