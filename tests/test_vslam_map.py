@@ -332,6 +332,69 @@ def test_global_bundle_adjustment_after_loops():
             assert all((k.T_wc == b).all() for k, b in zip(kfs, before))
 
 
+def _bent_corridor(rng, n_kf=40, step=0.3, turn_deg=0.1):
+    """A corridor walked straight (keyframes ``step`` m apart along z, points on walls at
+    x = ±1.2 m, each keyframe seeing those 0.8-5 m ahead), mapped bent: every keyframe guessed
+    ``turn_deg`` further turned than the one before, every point where its first observer's
+    guess puts it (what odometry drift leaves before a loop's correction is spread).
+    Returns (camera, map, keyframes, true poses)."""
+    from vslam.camera import StereoCamera
+    from vslam.map import Map
+    cam = StereoCamera(400, 400, 320, 240, 640, 480, baseline=0.12)
+    n = 60 * n_kf
+    Pw = np.c_[rng.choice([-1.2, 1.2], n) + rng.normal(0, 0.05, n), rng.uniform(-1, 1, n),
+               rng.uniform(1.0, step * n_kf + 6, n)]
+    truth = [make_pose(np.eye(3), [0, 0, step * k]) for k in range(n_kf)]
+    turn = make_pose(Rotation.from_rotvec([0, np.radians(turn_deg), 0]).as_matrix(), [0, 0, 0])
+    guess = [np.eye(4)]
+    for _ in range(1, n_kf):
+        guess.append(guess[-1] @ turn @ make_pose(np.eye(3), [0, 0, step]))
+    seen, first = [], np.full(n, -1)
+    for k, T in enumerate(truth):
+        Tcw = inv_pose(T)
+        Pc = Pw @ Tcw[:3, :3].T + Tcw[:3, 3]
+        u, v = cam.fx * Pc[:, 0] / Pc[:, 2] + cam.cx, cam.fy * Pc[:, 1] / Pc[:, 2] + cam.cy
+        vis = np.flatnonzero((Pc[:, 2] > 0.8) & (Pc[:, 2] < 5) & (u > 0) & (u < 640)
+                             & (v > 0) & (v < 480))
+        first[vis[first[vis] < 0]] = k
+        seen.append(vis)
+    P_guess = Pw.copy()
+    for i in np.flatnonzero(first >= 0):
+        k = first[i]
+        P_guess[i] = (guess[k] @ inv_pose(truth[k]) @ np.r_[Pw[i], 1.0])[:3]
+    mp = Map()
+    ids = mp.add_points(P_guess, np.zeros((n, 32), np.uint8), 0)
+    kfs = []
+    for k, T in enumerate(truth):
+        uv, ur = _observe(cam, T, Pw[seen[k]], rng, noise=0.3)
+        kfs.append(_keyframe(mp, k, guess[k].copy(), uv, ur, ids[seen[k]].copy()))
+    return cam, mp, kfs, truth
+
+
+def test_global_ba_straightens_a_bent_chain_within_its_iterations():
+    """The final global BA's damping (Marquardt's, scaled by the Hessian's diagonal) may go
+    down to ``global_ba_lambda_min``: a 12 m corridor mapped with 4° of bend (40 cm off at its
+    end) converges, inside one round's 10 iterations, to what the observations' noise leaves
+    (4-9 mm at the far end over three seeds; as much after 40 iterations). The floor it had
+    before, 1e-4, held back such slow bends: 5.4-5.8 cm left after the 10 (in the benchmark,
+    a corridor's loop-closed ATE 0.022 -> 0.014 m)."""
+    from vslam.tracking import Tracker, TrackerParams
+    err = {}
+    for floor in (1e-6, 1e-4):
+        cam, mp, kfs, truth = _bent_corridor(np.random.default_rng(3))
+        kw = dict(global_ba_lambda_min=floor) if floor == 1e-4 else {}
+        t = Tracker(cam, TrackerParams(stereo_factor_baselines=0, global_ba_rounds=1, **kw))
+        t.map = mp
+        t.loop.loops = ["a closed loop"]
+        t.finish()
+        assert t.global_ba_info["done"]
+        if floor == 1e-6:
+            assert t.global_ba_info["iterations"] < 10  # converged, not stopped
+        err[floor] = max(np.linalg.norm(k.T_wc[:3, 3] - T[:3, 3]) for k, T in zip(kfs, truth))
+    assert TrackerParams().global_ba_lambda_min == 1e-6
+    assert err[1e-6] < 0.015 and err[1e-4] > 0.03, err
+
+
 def test_frames_are_refitted_to_the_final_map():
     """A frame's inlier observations, kept from tracking, place it on the map as it ends: a
     guess 5 cm / 1 deg off comes back to the truth; too few surviving points, or a refit that
