@@ -176,7 +176,8 @@ class TrackerParams:
     # 0.0219 / 0.0144 m (25 / 27 s), corridor seed 51 0.047 / 0.037, office seed 41 0.053 /
     # 0.045, n3 0.028 / 0.019 (79 / 63 s), living room 0.0206 / 0.0209; 1e-8: as 1e-6.
     # The 1e-4 came from a 3-lap corridor (540k observations) whose LM rejected steps at
-    # 1e-5-1e-6 again and again (floor 0: 158 s against 132 s); not re-measured there
+    # 1e-5-1e-6 again and again (floor 0: 158 s against 132 s). Corridor seed 9 rendered
+    # for 3 laps now (497 keyframes, 155 loops): 1e-4 / 1e-6 0.0165 / 0.0135 m, 66 / 77 s
     loop: object = None  # LoopParams (None = defaults)
     mapping_after_frames: int = 1  # local BA solved in the helper process (vslam.worker),
     # beside tracking, and applied just before this many more frames are tracked (once
