@@ -146,6 +146,31 @@ def test_drift_test_measures_a_correction_where_the_keyframe_is():
     assert _agrees(LoopParams(), turn_here @ kf, other @ kf)
 
 
+def test_drift_allowance_counts_the_path_between_the_two_places_through_ties():
+    """The drift a loop may correct grows with the odometry path between C and Q, where a loop
+    closed earlier joins its two keyframes. A loop tied half way round a lap does not tie the
+    lap's end to its start (a one-lap corridor: its end-of-lap loop, 0.82 m and 6° to put
+    right, was refused as drift because only 3 m had run since that tie; ATE 0.239 m with it
+    refused, 0.020 m with it closed); a tie next to C does."""
+    from vslam.loop import LoopParams, path_between
+    path = [0.25 * k for k in range(170)]  # keyframes 0.25 m apart: a 42 m lap
+    assert path_between(path, [], 0, 166) == path[166]
+    mid = [(156, 115)]  # a place passed twice within the lap (28.75 m and 39 m along it)
+    d = path_between(path, mid, 0, 166)
+    assert d == path[115] + path[166] - path[156]  # 28.75 + 2.5 m: back through the tie
+    p = LoopParams()
+    assert 0.82 < p.drift_m + p.drift_per_m * d and 6.0 < p.drift_deg + p.drift_deg_per_m * d
+    # what the old rule allowed (only the path since the tie's query): too little
+    old = path[166] - path[156]
+    assert 0.82 > p.drift_m + p.drift_per_m * old
+    # a tie next to C does shorten it: Q is then as good as 3 m from C
+    assert path_between(path, [(160, 2)], 0, 166) == path[2] + path[166] - path[160]
+    # ties chain: C -> 10 ~ 100 -> 120 ~ 150 -> Q
+    assert np.isclose(path_between(path, [(100, 10), (150, 120)], 8, 160),
+                      0.5 + 5.0 + 2.5)
+    assert path_between(path, mid, 20, 20) == 0.0
+
+
 def test_loop_candidate_is_refitted_to_its_own_points():
     """Verification places the query on the old place's points, and measures the loop against
     the candidate keyframe refitted to its own observations of those points (they may have

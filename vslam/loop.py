@@ -27,6 +27,7 @@ rooms and identical furniture give verifiable but impossible corrections).
 from __future__ import annotations
 
 import copy
+import heapq
 import time
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
@@ -58,10 +59,9 @@ class LoopParams:
     agree_m: float = 0.15  # two corrections agree when they put the query this close
     agree_deg: float = 3.0
     drift_m: float = 0.3  # allowed correction (how far it moves and turns the query keyframe,
-    # see _correction_at): drift_m + drift_per_m · the path odometry
-    # has run since Q's map was last tied to the rest: since C, or since the query of the
-    # last loop closed, whichever is shorter (the correction put that query where its
-    # old place is; living room, 3 laps: a loop 12° off, 13 keyframes after one was closed)
+    # see _correction_at): drift_m + drift_per_m · the path odometry has run between C and
+    # Q, the loops closed so far counted as ties (path_between; living room, 3 laps: a loop
+    # 12° off, 13 keyframes after one was closed next to its C)
     drift_per_m: float = 0.05
     drift_deg: float = 5.0  # (2.0 stopped a loop 5.7 deg off the truth, 1.9 m after the
     drift_deg_per_m: float = 0.5  # last tie, on the living room's 3 laps (a bookshelf wall
@@ -171,7 +171,7 @@ class LoopCloser:
         self.merged = 0  # points merged by it
         self.pgo_seconds = 0.0  # time spent solving and applying pose graphs
         self._path = [0.0]  # cumulative keyframe path length
-        self._tied_at = None  # path length at the query of the last loop closed
+        self._ties = []  # (query, match) keyframe ids of the loops closed
 
     # ------------------------------------------------------------------------------------
     def on_keyframe(self, kf) -> None:
@@ -255,7 +255,7 @@ class LoopCloser:
         kf, cand = mp.keyframes[kfid], mp.keyframes[cand_id]
         C = rigid(cand.T_wc @ T_mq @ inv_pose(kf.T_wc))
         cm, cdeg = _correction_at(C, kf.T_wc)
-        dist = self._path[kfid] - max(self._path[cand_id], self._tied_at or 0.0)
+        dist = path_between(self._path, self._ties, cand_id, kfid)
         if (cm > self.p.drift_m + self.p.drift_per_m * dist
                 or cdeg > self.p.drift_deg + self.p.drift_deg_per_m * dist):
             self.rejected["drift"] += 1
@@ -314,7 +314,7 @@ class LoopCloser:
         (living room: blocks of frames 0.14 m off after each loop)."""
         loop = Loop(kf.id, cand.id, T_mq, n_inl, cm, cdeg, time.time())
         self.loops.append(loop)
-        self._tied_at = self._path[kf.id]
+        self._ties.append((kf.id, cand.id))
         if not self.p.verify_while_pending:
             self._queue.clear()  # (their threads' results are dropped)
         snap = self._pose_graph_problem()
@@ -444,6 +444,39 @@ def _running_late(entry, wait_frames: int) -> bool:
     may be waited for, without holding tracking, for more frames (at most ``wait_frames``)."""
     fut = entry["future"]
     return fut is not None and not fut.done() and entry["frames"] > -wait_frames
+
+
+def path_between(path, ties, a: int, b: int) -> float:
+    """How far odometry ran between keyframes ``a`` and ``b``: the shortest way along the
+    keyframe chain (``path``: cumulative path length per keyframe), where each loop closed,
+    a (query, match) pair in ``ties``, joins its two keyframes at no cost (the correction put
+    the query where its old place is). The drift between two keyframes is bounded by the
+    drift over that distance. A loop tied since C does not tie Q to C unless its match lies
+    near C: a corridor tied half way round its lap is still a whole lap from its start."""
+    nodes = sorted({a, b, *(k for t in ties for k in t)}, key=lambda k: path[k])
+    index = {k: i for i, k in enumerate(nodes)}
+    links = [[] for _ in nodes]
+    for i in range(len(nodes) - 1):  # along the chain, to the nearest node either way
+        w = path[nodes[i + 1]] - path[nodes[i]]
+        links[i].append((i + 1, w))
+        links[i + 1].append((i, w))
+    for q, m in ties:
+        links[index[q]].append((index[m], 0.0))
+        links[index[m]].append((index[q], 0.0))
+    dist = [np.inf] * len(nodes)
+    dist[index[a]] = 0.0
+    heap = [(0.0, index[a])]
+    while heap:
+        d, i = heapq.heappop(heap)
+        if i == index[b]:
+            return d
+        if d > dist[i]:
+            continue
+        for j, w in links[i]:
+            if d + w < dist[j]:
+                dist[j] = d + w
+                heapq.heappush(heap, (d + w, j))
+    return abs(path[b] - path[a])
 
 
 def _correction_at(C, T_wc):
