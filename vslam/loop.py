@@ -60,8 +60,10 @@ class LoopParams:
     agree_deg: float = 3.0
     drift_m: float = 0.3  # allowed correction (how far it moves and turns the query keyframe,
     # see _correction_at): drift_m + drift_per_m · the path odometry has run between C and
-    # Q, the loops closed so far counted as ties (path_between; living room, 3 laps: a loop
-    # 12° off, 13 keyframes after one was closed next to its C)
+    # Q, each loop closed so far a tie (path_between). It was the path since C or since the
+    # last loop's query, whichever was shorter: that refused a loop 12° off 13 keyframes
+    # after a loop closed on the living room's 3 laps, but also a one-lap corridor's return
+    # to its start (0.82 m, 6°) 3 m after a tie made half way round: ATE 0.239 -> 0.020 m
     drift_per_m: float = 0.05
     drift_deg: float = 5.0  # (2.0 stopped a loop 5.7 deg off the truth, 1.9 m after the
     drift_deg_per_m: float = 0.5  # last tie, on the living room's 3 laps (a bookshelf wall
@@ -476,7 +478,7 @@ def path_between(path, ties, a: int, b: int) -> float:
             if d + w < dist[j]:
                 dist[j] = d + w
                 heapq.heappush(heap, (d + w, j))
-    return abs(path[b] - path[a])
+    return dist[index[b]]  # (reached above: the chain joins every node)
 
 
 def _correction_at(C, T_wc):
