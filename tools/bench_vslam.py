@@ -123,6 +123,25 @@ def lap1_frames(seq_dir: Path):
     return None
 
 
+def first_lap_folder(seq_dir: Path, parent: Path):
+    """A rendered multi-lap sequence's first lap as a sequence of its own (PARENT/NAME_lap1/
+    kitti: links to its first lap's images, that many lines of poses.txt and times.txt), or
+    None for any other folder. A one-lap route has no later lap whose loops correct its drift."""
+    n = lap1_frames(seq_dir)
+    if n is None:
+        return None
+    out = parent / f"{seq_dir.parent.name}_lap1" / "kitti"
+    for d in ("image_0", "image_1"):
+        (out / d).mkdir(parents=True)
+        for f in sorted((seq_dir / d).iterdir())[:n]:
+            (out / d / f.name).symlink_to(f.resolve())
+    for name in ("poses.txt", "times.txt"):
+        lines = (seq_dir / name).read_text().splitlines()[:n]
+        (out / name).write_text("\n".join(lines) + "\n")
+    (out / "calib.txt").write_text((seq_dir / "calib.txt").read_text())
+    return out
+
+
 def run_ours(seq_dir: Path, lengths, loops: bool, max_frames=None, perturb=None):
     """Our mapper on ``seq_dir`` in a process of its own (see :func:`_run_ours_here`)."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -271,6 +290,9 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", type=int, default=1,
                    help="runs of every system; the spread of their errors is reported (ours' "
                         "runs after the first drop a random 1.2 %% of stereo matches)")
+    p.add_argument("--first-lap-alone", action="store_true",
+                   help="also run each rendered multi-lap sequence's first lap by itself (a "
+                        "one-lap route: no later lap's loops correct its drift)")
     p.add_argument("--replot", metavar="JSON",
                    help="only draw OUT/bench_vslam.png again from an earlier bench_vslam.json")
     args = p.parse_args(argv)
@@ -300,7 +322,14 @@ def main(argv=None) -> int:
     from vslam.fileio import write_json
     lengths = [float(x) for x in args.lengths.split(",")]
     rows = []
-    for s in args.sequences:
+    laps_dir = tempfile.TemporaryDirectory(prefix="bench_lap1_")
+    sequences = list(args.sequences)
+    if args.first_lap_alone:
+        for s in args.sequences:
+            one = first_lap_folder(Path(s), Path(laps_dir.name))
+            if one is not None:
+                sequences.insert(sequences.index(s) + 1, str(one))
+    for s in sequences:
         sd = Path(s)
         row = dict(sequence=str(sd))
         ours = [OURS[m][0] for m in modes]
@@ -327,6 +356,7 @@ def main(argv=None) -> int:
             except (subprocess.SubprocessError, OSError, ValueError) as e:
                 row["orbslam3"] = dict(error=str(e)[:300])
         rows.append(row)
+    laps_dir.cleanup()
     print(f"{'sequence':<32} {'system':<13} {'ATE m':>7} {'t_err %':>8} {'r_err d/m':>10} "
           f"{'ms/frame':>9} {'lost':>5}")
     for r in rows:
