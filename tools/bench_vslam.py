@@ -323,12 +323,12 @@ def main(argv=None) -> int:
     lengths = [float(x) for x in args.lengths.split(",")]
     rows = []
     laps_dir = tempfile.TemporaryDirectory(prefix="bench_lap1_")
-    sequences = list(args.sequences)
-    if args.first_lap_alone:
-        for s in args.sequences:
-            one = first_lap_folder(Path(s), Path(laps_dir.name))
-            if one is not None:
-                sequences.insert(sequences.index(s) + 1, str(one))
+    sequences = []  # each given one, followed by its first lap alone where asked and rendered
+    for s in args.sequences:
+        sequences.append(s)
+        one = first_lap_folder(Path(s), Path(laps_dir.name)) if args.first_lap_alone else None
+        if one is not None:
+            sequences.append(str(one))
     for s in sequences:
         sd = Path(s)
         row = dict(sequence=str(sd))
