@@ -47,6 +47,27 @@ def test_offset_read_from_a_map_of_true_points(offset):
     assert est == pytest.approx(offset, abs=0.01)
 
 
+@pytest.mark.parametrize("offset", [0.0, 0.15])
+def test_a_few_points_with_a_wrong_depth_do_not_read_as_an_offset(offset):
+    """A young map's error sits in a few points whose depth is off. 15 % of the far points
+    off by as much as 0.8 px of disparity in every keyframe that sees them (each point's
+    observations share its error): the mean of all observations reads that as +0.12 px of
+    offset (past the mapper's threshold), the median over points of each point's mean
+    residual still reads the true offset."""
+    mp, cam = _synthetic_map(offset)
+    rng = np.random.default_rng(1)
+    bad = rng.choice(mp.n_points, int(0.15 * mp.n_points), replace=False)
+    for kf in mp.keyframes:  # feature i is point i in every keyframe
+        kf.ur[bad] += 0.8  # 0.8 px less disparity measured: the point predicts more
+    res, pts = disparity_residuals(mp.keyframes, mp, cam, cam.fx / 40 * 10, 2.0,
+                                   with_points=True)
+    assert len(res) == len(pts) > 2000
+    assert set(np.unique(pts)) <= set(range(mp.n_points))
+    assert estimate_offset(res, 1000) - offset > 0.09  # the mean of observations
+    assert estimate_offset(res, 1000, points=pts) == pytest.approx(offset, abs=0.02)
+    assert estimate_offset(res, len(res) + 1, points=pts) is None
+
+
 def test_observations_chosen_by_predicted_disparity_and_span():
     """Only predicted disparities in [1, max) count (not measured ones: those would keep the
     observations whose noise pushed them under the bound); points whose observers span fewer

@@ -320,7 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
     mp.add_argument("--disparity-offset", default="auto", metavar="PX|auto",
                     help="pixels added to every stereo disparity (a rig calibrated a little "
                     "off); 'auto' (default): read once from the map and applied if it is "
-                    "0.1 px or more; 0: none")
+                    "0.075 px or more; 0: none")
     mp.add_argument("--force", action="store_true")
     mp.add_argument("--quiet", action="store_true")
     mp.set_defaults(func=cmd_map)

@@ -13,18 +13,28 @@ has a depth from their parallax; the disparity that depth predicts in each keyfr
 disparity stereo matching measured there, is the offset plus noise. Observations are picked
 by their *predicted* disparity (under ``max_disparity``): picking them by the measured one
 keeps those whose noise made them look further than they are (a bias of +0.02…+0.05 px on
-rendered rooms, whose true offset is ~0). Their trimmed mean is the estimate.
+rendered rooms, whose true offset is ~0). The estimate is the median, over points, of each
+point's mean residual (each clipped to ±1 px). A point's observations share its depth error,
+so the points are the independent samples, not the observations; and a young map's error sits
+in a few points whose depth is off, which move the mean of all observations (the estimate
+until December 2026) much more than a median over points.
 
 It is not unbiased. A point's depth still leans on the stereo depth it started from, so the
-estimate follows about 60-70 % of an offset (KITTI seq1_51 reads +0.10 px as is, +0.045 once
-+0.1 is applied). And the map's own errors read as an offset: the rendered rooms read
-+0.01…+0.03 (true far-band offsets there −0.01…+0.01 px); the rendered corridors read
-+0.10…+0.16 at their tenth keyframe, where rendered depth says +0.03…+0.06 would be right (their
-young maps' far points sit 0.07-0.08 px too near), falling to +0.04 as the map matures. So it
-is read once, early (KITTI needs it from frame 12 on), and applied only from
-``TrackerParams.disparity_offset_min`` (0.1 px, about the largest reading a rendered rig that
-needs none gives: corridors +0.09…+0.10; one corridor's +0.16 still passes) up. Variants that
-were measured and did not separate the corridors from KITTI: points made from two keyframes
+estimate follows about 60-70 % of an offset (KITTI seq1_51 read +0.10 px as is, +0.045 once
++0.1 is applied). And the map's own errors read as an offset. As the mean of observations, the
+rendered corridors read +0.08…+0.16 at their tenth keyframe, where rendered depth says
++0.03…+0.06 would be right (their young maps' far points sit 0.07-0.08 px too near), and one
+that passed the threshold quadrupled its loop-closed error. As the median over points, the
+seven rendered rigs of ``tools/bench_vslam.py`` read +0.018…+0.051 where it is read (corridor
+seed 9 +0.051 against the mean's +0.080-0.122; corridor seed 51 +0.043 against +0.114-0.130),
+KITTI seq1_51 +0.109 (the mean +0.128). So it is read once, early (KITTI needs it from frame
+12 on), and applied only from ``TrackerParams.disparity_offset_min`` (0.075 px) up.
+A known limit: KITTI seq1_51 started 1-4 frames later reads +0.00…+0.07 at its eighth
+keyframe (the mean +0.04…+0.09) and is left as it is, ATE without loop closing 0.08-0.10 m
+where a fixed +0.13 px gives 0.023-0.034: how much of the offset a young map shows depends
+on where it started, and the readings of a maturing map (+0.05…+0.08 there) overlap the
+rendered corridors' (+0.02…+0.09). Variants that were measured and did not separate the
+corridors from KITTI (all with the mean of observations): points made from two keyframes
 only, only points beyond 80 baselines, a wider observer span or ray parallax, a second reading
 at twice the keyframes that must agree, and re-reading the loop-closed map before the final
 global BA (which then follows whatever offset it is given: the reading goes to 0 wherever it
@@ -36,13 +46,14 @@ import numpy as np
 
 
 def disparity_residuals(keyframes, mp, cam, max_disparity: float, min_span_baselines: float,
-                        max_reprojection_px: float = 1.5) -> np.ndarray:
+                        max_reprojection_px: float = 1.5, with_points: bool = False):
     """Predicted minus measured disparity (pixels) of stereo observations of live map points
     whose predicted disparity is between 1 px and ``max_disparity``, whose observing
     keyframes' centres span at least ``min_span_baselines`` baselines, and which reproject
-    within ``max_reprojection_px`` of their keypoint."""
+    within ``max_reprojection_px`` of their keypoint. ``with_points``: (residuals, the map
+    point of each)."""
     if not keyframes:
-        return np.zeros(0)
+        return (np.zeros(0), np.zeros(0, np.int64)) if with_points else np.zeros(0)
     obs, pids, centres = [], [], []
     for kf in keyframes:
         j = np.flatnonzero(kf.point_ids >= 0)
@@ -63,7 +74,7 @@ def disparity_residuals(keyframes, mp, cam, max_disparity: float, min_span_basel
         starts = np.r_[0, np.flatnonzero(np.diff(pid_all)) + 1]
         box = np.maximum.reduceat(C_all, starts) - np.minimum.reduceat(C_all, starts)
         span[pid_all[starts]] = np.linalg.norm(box, axis=1) / cam.baseline
-    out = []
+    out, out_pid = [], []
     for kf, j, pid in obs:
         keep = span[pid] >= min_span_baselines
         j, pid = j[keep], pid[keep]
@@ -79,16 +90,29 @@ def disparity_residuals(keyframes, mp, cam, max_disparity: float, min_span_basel
         predicted = cam.bf / z
         band = near & (predicted >= 1.0) & (predicted < max_disparity)
         out.append(predicted[band] - (xy[band, 0] - kf.ur[j[band]]))
-    return np.concatenate(out) if out else np.zeros(0)
+        out_pid.append(pid[front][band])
+    res = np.concatenate(out) if out else np.zeros(0)
+    if with_points:
+        return res, (np.concatenate(out_pid) if out_pid else np.zeros(0, np.int64))
+    return res
 
 
-def estimate_offset(residuals: np.ndarray, min_samples: int, clip_px: float = 1.0):
-    """The offset (pixels to add to every measured disparity) as the mean of the residuals
-    clipped to ±``clip_px`` (gross mismatches count, but no more than that), or None with
-    fewer than ``min_samples`` residuals."""
+def estimate_offset(residuals: np.ndarray, min_samples: int, clip_px: float = 1.0,
+                    points: np.ndarray | None = None):
+    """The offset (pixels to add to every measured disparity), or None with fewer than
+    ``min_samples`` residuals. Each residual is clipped to ±``clip_px`` (gross mismatches
+    count, but no more than that). Without ``points``: their mean. With ``points`` (the map
+    point of each residual): the median over points of each point's mean residual. A point's
+    observations share its depth error, so the points, not the observations, are the
+    independent samples, and a few points whose depth is off (in a young map) move a median
+    of them little where they move the mean of all their observations much."""
     if len(residuals) < min_samples:
         return None
-    return float(np.mean(np.clip(residuals, -clip_px, clip_px)))
+    r = np.clip(residuals, -clip_px, clip_px)
+    if points is None:
+        return float(np.mean(r))
+    _, inv, count = np.unique(points, return_inverse=True, return_counts=True)
+    return float(np.median(np.bincount(inv, r) / count))
 
 
 def apply_offset(x_left: np.ndarray, ur: np.ndarray, depth: np.ndarray, offset: float,

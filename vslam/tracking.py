@@ -82,20 +82,17 @@ class TrackerParams:
     disparity_offset: float | None = None  # pixels added to every stereo disparity (a rig
     # calibrated a little off; vslam.selfcal). None: read once from the map (below), and
     # applied only if it is at least disparity_offset_min; a number: that, from the first
-    # frame (0 = none). KITTI seq1_51 reads +0.13 px at frame 12 and applies it: ATE without
-    # loop closing 0.074 -> 0.024-0.027 m over four runs (t_err 0.73 -> 0.61-0.63 %). The
-    # rendered rooms read +0.01-0.03 (not applied) or never gather enough. The corridors
-    # read +0.10 / +0.16 at their tenth keyframe, where rendered depth says +0.03 / +0.06
-    # would be right (a young map's far points sit 0.07-0.08 px too near): without loop
-    # closing their ATE moves less than its run-to-run spread, but with it, where the rest
-    # of the error is small, it doubles to quadruples (seed 9: 0.017 -> 0.036 m, seed 51:
-    # 0.010-0.012 -> 0.042-0.045). --disparity-offset 0 turns it off
-    disparity_offset_min: float = 0.1  # an estimate smaller than this is not applied: up to
-    # about 0.1 px is what a young map's own error reads on rendered rigs, which need none
-    # (corridors seed 9 +0.096, seed 88 +0.092 where ~+0.03 is right; rooms +0.01-0.03).
-    # KITTI seq1_51 reads +0.114-0.135 over eight runs (seven with 1.2 % of stereo matches
-    # dropped at random). 0.05 / 0.1, with loops: corridor seed 9 0.037 / 0.020 m (ORB-SLAM3
-    # 0.034-0.098), seed 88 0.039 / 0.028; seed 51 reads +0.159 and still applies it
+    # frame (0 = none). KITTI seq1_51 reads +0.11 px at frame 12 and applies it: ATE without
+    # loop closing 0.074 -> 0.024-0.027 m (t_err 0.73 -> 0.61-0.63 %). The rendered rigs read
+    # +0.02-0.05 (not applied) or never gather enough. A corridor that applies what its
+    # young map reads (+0.10-0.16 as the mean of observations, the estimate before) moves
+    # its ATE without loop closing less than its run-to-run spread, but with loops, where
+    # the rest of the error is small, doubles to quadruples it (seed 9: 0.017 -> 0.036 m,
+    # seed 51: 0.010 -> 0.028-0.045). --disparity-offset 0 turns it off
+    disparity_offset_min: float = 0.075  # an estimate smaller than this is not applied. The
+    # readings (median over points, vslam.selfcal), at the keyframe where each is read: the
+    # seven rendered rigs of bench_vslam, which need none, +0.018-0.051 (corridors seed 9
+    # +0.051, seed 51 +0.043; rooms +0.018-0.031; office +0.032); KITTI seq1_51 +0.109
     disparity_offset_samples: int = 1000  # it is read at the first keyframe whose map has
     # this many far stereo observations of well-triangulated points ...
     disparity_offset_span: float = 10.0  # ... (observers at least this many baselines apart)
@@ -271,9 +268,10 @@ class Tracker:
         enough far observations, the disparity offset is read; if it is large enough it is
         applied to every keyframe so far and every frame from now on."""
         p, kfs = self.p, self.map.keyframes
-        res = disparity_residuals(kfs, self.map, self.cam, self.cam.fx / p.th_depth_baselines,
-                                  p.disparity_offset_span)
-        est = estimate_offset(res, p.disparity_offset_samples)
+        res, pts = disparity_residuals(kfs, self.map, self.cam,
+                                       self.cam.fx / p.th_depth_baselines,
+                                       p.disparity_offset_span, with_points=True)
+        est = estimate_offset(res, p.disparity_offset_samples, points=pts)
         if est is None:
             if len(kfs) >= p.disparity_offset_keyframes:
                 self.offset_info = dict(px=0.0, estimated=False, samples=int(len(res)),
