@@ -121,6 +121,7 @@ def test_kitti_disparity_offset_is_read_and_applied(tmp_path):
     s = run_map(seq, tmp_path / "map", TrackerParams(loop_closing=False), progress=False)
     off = s["disparity_offset"]
     assert off["estimated"] and off["frame"] <= 20
+    assert 100 < off["points"] < off["samples"]  # several observations a point
     assert 0.06 < off["px"] < 0.25
     assert s["metrics"]["ate_se3"]["rmse"] < 0.04
     # the map carries it, for relocalization in the same rig

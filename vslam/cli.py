@@ -107,7 +107,8 @@ def cmd_map(args) -> int:
           f"peak RSS {s['peak_rss_mb']:.0f} MB")
     off = s["disparity_offset"]
     if off.get("estimated"):
-        print(f"disparity offset read at frame {off['frame']}: {off['estimate']:+.3f} px, "
+        print(f"disparity offset read at frame {off['frame']}: {off['estimate']:+.3f} px "
+              f"(median over {off['points']} far points), "
               + ("applied" if off["px"] else "too small to apply"))
     elif off["px"]:
         print(f"disparity offset {off['px']:+.3f} px (given)")

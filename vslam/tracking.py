@@ -279,7 +279,8 @@ class Tracker:
             return
         apply = abs(est) >= p.disparity_offset_min
         self.offset_info = dict(px=est if apply else 0.0, estimated=True, estimate=est,
-                                samples=int(len(res)), frame=int(frame_idx), keyframes=len(kfs))
+                                samples=int(len(res)), points=int(np.unique(pts).size),
+                                frame=int(frame_idx), keyframes=len(kfs))
         if apply:
             self.disparity_offset = est
             for kf in kfs:  # in place: whoever holds these arrays sees the calibrated ones
