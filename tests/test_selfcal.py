@@ -38,12 +38,13 @@ def _synthetic_map(offset, n_points=600, n_kf=8, step=1.0, noise=0.1, seed=0, de
 
 @pytest.mark.parametrize("offset", [0.0, 0.15, -0.1])
 def test_offset_read_from_a_map_of_true_points(offset):
-    """Where the map's far points are where they truly are, the residuals' clipped mean is
-    the offset (600 points × 8 keyframes, 0.1 px of noise: within 0.01 px)."""
+    """Where the map's far points are where they truly are, the estimate (the median over
+    points of their clipped mean residuals) is the offset (600 points × 8 keyframes, 0.1 px
+    of noise: within 0.01 px)."""
     mp, cam = _synthetic_map(offset)
-    res = disparity_residuals(mp.keyframes, mp, cam, cam.fx / 40 * 10, 2.0)
+    res, pts = disparity_residuals(mp.keyframes, mp, cam, cam.fx / 40 * 10, 2.0)
     assert len(res) > 2000
-    est = estimate_offset(res, 1000)
+    est = estimate_offset(res, pts, 1000)
     assert est == pytest.approx(offset, abs=0.01)
 
 
@@ -59,13 +60,12 @@ def test_a_few_points_with_a_wrong_depth_do_not_read_as_an_offset(offset):
     bad = rng.choice(mp.n_points, int(0.15 * mp.n_points), replace=False)
     for kf in mp.keyframes:  # feature i is point i in every keyframe
         kf.ur[bad] += 0.8  # 0.8 px less disparity measured: the point predicts more
-    res, pts = disparity_residuals(mp.keyframes, mp, cam, cam.fx / 40 * 10, 2.0,
-                                   with_points=True)
+    res, pts = disparity_residuals(mp.keyframes, mp, cam, cam.fx / 40 * 10, 2.0)
     assert len(res) == len(pts) > 2000
     assert set(np.unique(pts)) <= set(range(mp.n_points))
-    assert estimate_offset(res, 1000) - offset > 0.09  # the mean of observations
-    assert estimate_offset(res, 1000, points=pts) == pytest.approx(offset, abs=0.02)
-    assert estimate_offset(res, len(res) + 1, points=pts) is None
+    assert np.mean(np.clip(res, -1, 1)) - offset > 0.09  # the mean of observations
+    assert estimate_offset(res, pts, 1000) == pytest.approx(offset, abs=0.02)
+    assert estimate_offset(res, pts, len(res) + 1) is None
 
 
 def test_observations_chosen_by_predicted_disparity_and_span():
@@ -76,13 +76,13 @@ def test_observations_chosen_by_predicted_disparity_and_span():
     # points whose disparity lies within 1 px of the bound (350 / 15 = 23 m), 0.5 px of noise
     mp, cam = _synthetic_map(0.0, n_points=3000, noise=0.5, n_kf=4,
                              depth=(350 / 16 - 4, 350 / 14 - 4))
-    res = disparity_residuals(mp.keyframes, mp, cam, bound, 2.0)
+    res, pts = disparity_residuals(mp.keyframes, mp, cam, bound, 2.0)
     n_pred = 0
     for kf in mp.keyframes:
         z = mp.xyz[kf.point_ids][:, 2] - kf.T_wc[2, 3]
         n_pred += int(((cam.bf / z >= 1) & (cam.bf / z < bound)).sum())
     assert len(res) == n_pred
-    assert abs(estimate_offset(res, 100)) < 0.03
+    assert abs(estimate_offset(res, pts, 100)) < 0.03
     # the same observations picked by their measured disparity read far from 0
     meas = []
     for kf in mp.keyframes:
@@ -92,8 +92,8 @@ def test_observations_chosen_by_predicted_disparity_and_span():
         meas.append(cam.bf / z[pick] - d[pick])
     assert np.mean(np.concatenate(meas)) > 0.1
     # 3 m of travel between the first and last keyframe: 6 baselines
-    assert len(disparity_residuals(mp.keyframes, mp, cam, bound, 6.5)) == 0
-    assert estimate_offset(res, len(res) + 1) is None
+    assert len(disparity_residuals(mp.keyframes, mp, cam, bound, 6.5)[0]) == 0
+    assert estimate_offset(res, pts, len(res) + 1) is None
 
 
 def test_apply_offset():

@@ -46,14 +46,13 @@ import numpy as np
 
 
 def disparity_residuals(keyframes, mp, cam, max_disparity: float, min_span_baselines: float,
-                        max_reprojection_px: float = 1.5, with_points: bool = False):
+                        max_reprojection_px: float = 1.5):
     """Predicted minus measured disparity (pixels) of stereo observations of live map points
     whose predicted disparity is between 1 px and ``max_disparity``, whose observing
     keyframes' centres span at least ``min_span_baselines`` baselines, and which reproject
-    within ``max_reprojection_px`` of their keypoint. ``with_points``: (residuals, the map
-    point of each)."""
+    within ``max_reprojection_px`` of their keypoint: (residuals, the map point of each)."""
     if not keyframes:
-        return (np.zeros(0), np.zeros(0, np.int64)) if with_points else np.zeros(0)
+        return np.zeros(0), np.zeros(0, np.int64)
     obs, pids, centres = [], [], []
     for kf in keyframes:
         j = np.flatnonzero(kf.point_ids >= 0)
@@ -91,26 +90,23 @@ def disparity_residuals(keyframes, mp, cam, max_disparity: float, min_span_basel
         band = near & (predicted >= 1.0) & (predicted < max_disparity)
         out.append(predicted[band] - (xy[band, 0] - kf.ur[j[band]]))
         out_pid.append(pid[front][band])
-    res = np.concatenate(out) if out else np.zeros(0)
-    if with_points:
-        return res, (np.concatenate(out_pid) if out_pid else np.zeros(0, np.int64))
-    return res
+    if not out:
+        return np.zeros(0), np.zeros(0, np.int64)
+    return np.concatenate(out), np.concatenate(out_pid)
 
 
-def estimate_offset(residuals: np.ndarray, min_samples: int, clip_px: float = 1.0,
-                    points: np.ndarray | None = None):
+def estimate_offset(residuals: np.ndarray, points: np.ndarray, min_samples: int,
+                    clip_px: float = 1.0):
     """The offset (pixels to add to every measured disparity), or None with fewer than
-    ``min_samples`` residuals. Each residual is clipped to ±``clip_px`` (gross mismatches
-    count, but no more than that). Without ``points``: their mean. With ``points`` (the map
-    point of each residual): the median over points of each point's mean residual. A point's
-    observations share its depth error, so the points, not the observations, are the
-    independent samples, and a few points whose depth is off (in a young map) move a median
-    of them little where they move the mean of all their observations much."""
+    ``min_samples`` residuals: the median over points (``points``: the map point of each
+    residual) of each point's mean residual, each residual clipped to ±``clip_px`` (gross
+    mismatches count, but no more than that). A point's observations share its depth error,
+    so the points, not the observations, are the independent samples, and a few points whose
+    depth is off (in a young map) move a median of them little where they move the mean of
+    all their observations much."""
     if len(residuals) < min_samples:
         return None
     r = np.clip(residuals, -clip_px, clip_px)
-    if points is None:
-        return float(np.mean(r))
     _, inv, count = np.unique(points, return_inverse=True, return_counts=True)
     return float(np.median(np.bincount(inv, r) / count))
 

@@ -270,8 +270,8 @@ class Tracker:
         p, kfs = self.p, self.map.keyframes
         res, pts = disparity_residuals(kfs, self.map, self.cam,
                                        self.cam.fx / p.th_depth_baselines,
-                                       p.disparity_offset_span, with_points=True)
-        est = estimate_offset(res, p.disparity_offset_samples, points=pts)
+                                       p.disparity_offset_span)
+        est = estimate_offset(res, pts, p.disparity_offset_samples)
         if est is None:
             if len(kfs) >= p.disparity_offset_keyframes:
                 self.offset_info = dict(px=0.0, estimated=False, samples=int(len(res)),
