@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import gc
+import os
+import threading
 from contextlib import contextmanager
 
 # Python's cyclic garbage collector, left as it is, walks every object alive (~220k after
@@ -24,3 +26,17 @@ def collector_paused():
     finally:
         gc.set_threshold(*before)
         gc.unfreeze()
+
+
+def lower_thread_priority(by: int) -> None:
+    """Make the calling thread ``by`` steps nicer than it is (Linux schedules threads one by
+    one; where that is not so, or not allowed, nothing happens). For threads whose work is
+    wanted later than other work that waits: given as a thread pool's initializer."""
+    get_id = getattr(threading, "get_native_id", None)
+    if get_id is None or not hasattr(os, "setpriority"):
+        return
+    try:
+        tid = get_id()
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + by))
+    except OSError:
+        pass

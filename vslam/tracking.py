@@ -7,6 +7,7 @@ from __future__ import annotations
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 
 import cv2
 import numpy as np
@@ -19,10 +20,12 @@ from .map import KeyFrame, Map
 from .optimize import (apply_ba, ba_problem, ba_result, ba_task, drop_gross_outliers,
                        drop_weak_points, reprojection_inliers, solve_ba)
 from .pose import optimize_pose
+from .runtime import lower_thread_priority
 from .selfcal import apply_offset, disparity_residuals, estimate_offset
 from .triangulate import TriangulationParams, triangulate_pair
 
 OK, LOST, INIT = "tracking", "lost", "initialised"
+FEATURE_THREADS_NICER = 5  # the feature threads' niceness above the process's (Tracker)
 
 
 def pnp_from_descriptors(fl, mp, pts, K, ratio: float = 0.8, max_dist: int = 64,
@@ -202,8 +205,19 @@ class Tracker:
         features.warm_up()  # the numba kernels loaded before the first frame, not in it
         triangulate.warm_up()
         pose.warm_up()
-        self._pool = ThreadPoolExecutor(1, "orb-right")  # OpenCV releases the GIL: right image
-        self._ahead = ThreadPoolExecutor(1, "features-ahead")  # next frame (features_ahead)
+        # Both threads run nicer than tracking and the GTSAM helper process (vslam.worker).
+        # At a keyframe the next frame waits for the local BA, not for the features of the
+        # frame after it; with two cores and three busy, an equal share stretched the BA.
+        # KITTI seq1_51 without loop closing, nice 0 / 5 / 10 (two runs each): 64.2-62.4 /
+        # 58.4-53.4 / 59.4-56.1 ms a frame (the wait for the BA 31-32 -> 20-23 ms a frame);
+        # rendered rigs at 640×480 and 752×480 (whose BAs are shorter): within ±10 % either
+        # way, run to run. Results are unchanged (the BA lands at the same frame whatever
+        # the timing)
+        nicer = partial(lower_thread_priority, FEATURE_THREADS_NICER)
+        self._pool = ThreadPoolExecutor(1, "orb-right", initializer=nicer)  # the right image
+        # (OpenCV releases the GIL)
+        self._ahead = ThreadPoolExecutor(1, "features-ahead", initializer=nicer)  # the next
+        # frame's (features_ahead)
         self._solver = None  # the helper process, for mapping_after_frames > 0
         if self.p.mapping_after_frames > 0:
             from .worker import SolverProcess
