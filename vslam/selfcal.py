@@ -29,16 +29,25 @@ seven rendered rigs of ``tools/bench_vslam.py`` read +0.018…+0.051 where it is
 seed 9 +0.051 against the mean's +0.080-0.122; corridor seed 51 +0.043 against +0.114-0.130),
 KITTI seq1_51 +0.109 (the mean +0.128). So it is read once, early (KITTI needs it from frame
 12 on), and applied only from ``TrackerParams.disparity_offset_min`` (0.075 px) up.
-A known limit: KITTI seq1_51 started 1-4 frames later reads +0.00…+0.07 at its eighth
-keyframe (the mean +0.04…+0.09) and is left as it is, ATE without loop closing 0.08-0.10 m
-where a fixed +0.13 px gives 0.023-0.034: how much of the offset a young map shows depends
-on where it started, and the readings of a maturing map (+0.05…+0.08 there) overlap the
-rendered corridors' (+0.02…+0.09). Variants that were measured and did not separate the
-corridors from KITTI (all with the mean of observations): points made from two keyframes
-only, only points beyond 80 baselines, a wider observer span or ray parallax, a second reading
-at twice the keyframes that must agree, and re-reading the loop-closed map before the final
-global BA (which then follows whatever offset it is given: the reading goes to 0 wherever it
-starts).
+A known limit: KITTI seq1_51 started 1-4 frames later reads +0.00…+0.07 at its eighth keyframe
+(the mean +0.04…+0.09) and is left as it is, ATE without loop closing 0.08-0.10 m where a fixed
++0.13 px gives 0.023-0.034: how much of the offset a young map shows depends on where it
+started, and the readings of a maturing map (+0.05…+0.08 there) overlap the rendered corridors'
+(+0.02…+0.09). The same run perturbed (``tools/bench_vslam.py --repeat``: 1.2 % of stereo
+matches dropped) reads +0.074, +0.065 and +0.081: two of three are not applied (ATE 0.085 m).
+Applying every reading, however small, gives KITTI 0.025-0.053 m over the four runs, but makes
+six of nine rendered runs worse and two better: they read +0.02…+0.05, and rendered depth,
+where it is smooth around the corner, puts our matcher's own disparity bias at -0.02…+0.02 px,
+so those readings are the map's error. Variants that were measured and did not separate the
+corridors from KITTI (all with the mean of observations): points made from two keyframes only,
+only points beyond 80 baselines, a wider observer span or ray parallax, a second reading at
+twice the keyframes that must agree, and re-reading the loop-closed map before the final global
+BA (which then follows whatever offset it is given: the reading goes to 0 wherever it starts).
+Nor (December 2026, as the median over points) did: points whose observers spread 8 baselines
+across the viewing ray; depths triangulated from the left images alone (KITTI from every start
++0.05…+0.29, corridors −0.07…+0.14); and the offset that minimises a full BA's robust cost over
+all stereo observations (KITTI +0.14…+0.20 from every start, but corridors +0.04…+0.23, rooms
+and offices −0.22…+0.07).
 """
 from __future__ import annotations
 
