@@ -32,11 +32,10 @@ def lower_thread_priority(by: int) -> None:
     """Make the calling thread ``by`` steps nicer than it is (Linux schedules threads one by
     one; where that is not so, or not allowed, nothing happens). For threads whose work is
     wanted later than other work that waits: given as a thread pool's initializer."""
-    get_id = getattr(threading, "get_native_id", None)
-    if get_id is None or not hasattr(os, "setpriority"):
+    if not hasattr(os, "setpriority"):  # (Windows)
         return
     try:
-        tid = get_id()
+        tid = threading.get_native_id()
         os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + by))
     except OSError:
         pass
