@@ -421,6 +421,40 @@ def test_frames_are_refitted_to_the_final_map():
     assert t.refit_frame(guess, obs) is None  # 25 of 200 points left
 
 
+def test_a_keyframe_when_tracking_loses_a_third_of_its_points():
+    """The reference keyframe holds 120 points seen twice, so ORB-SLAM's rule (under 75 % of
+    them: 90) never fires while the frames after it track 300, 250, then 190 points; the
+    second rule does at 190, under two thirds of the 300 tracked since that keyframe. A new
+    keyframe starts the count again, and with the rule off no keyframe comes at all."""
+    from vslam.map import KeyFrame, Map
+    from vslam.tracking import Tracker, TrackerParams
+    cam, _ = _scene(np.random.default_rng(0), 1)
+
+    def tracker(fraction):
+        t = Tracker(cam, TrackerParams(loop_closing=False, keyframe_track_fraction=fraction))
+        t.map = mp = Map()
+        ids = mp.add_points(np.zeros((120, 3)), np.zeros((120, 32), np.uint8), 0)
+        mp.n_obs[ids] = 2
+        for k in range(2):
+            n = 120
+            mp.keyframes.append(KeyFrame(k, k, 0.0, np.eye(4), np.zeros((n, 2), np.float32),
+                                         np.zeros(n, np.int32), np.zeros((n, 32), np.uint8),
+                                         np.full(n, -1.0), np.zeros(n), ids.copy()))
+        t.last_kf_time = 0.0
+        return t
+
+    def decisions(t, counts, t0=0.1):
+        none = np.full(400, -1)
+        return [t._need_keyframe(t0 + 0.05 * i, n, none, np.zeros(400))
+                for i, n in enumerate(counts)]
+
+    t = tracker(0.67)
+    assert decisions(t, [300, 250, 190]) == [False, False, True]
+    t.last_kf_time = 0.3  # the keyframe made at 190: the most tracked since then is new
+    assert decisions(t, [190, 160, 120], t0=0.35) == [False, False, True]
+    assert decisions(tracker(0.0), [300, 250, 190, 150, 120]) == [False] * 5
+
+
 def test_global_ba_leaves_out_what_would_make_it_indeterminate():
     """``drop_gross_outliers``: observations 20× over the outlier threshold, and monocular-only
     points whose rays barely diverge (a two-view point drifted out to 90 m), leave the problem;

@@ -146,6 +146,18 @@ class TrackerParams:
     # 640×480). Off by default: 600 cut one corridor lap's drift 1.46 -> 0.20 m but raised
     # KITTI seq1_51's ATE 0.095 -> 0.119 m and the living room's 3-lap drift 0.17 -> 0.38 m
     keyframe_max_gap_s: float = 1.0
+    keyframe_track_fraction: float = 0.67  # a keyframe also when a frame tracks under this
+    # fraction of the most points any frame has tracked since the last keyframe (0 = never).
+    # ORB-SLAM's rule compares with the reference keyframe's points seen twice; a keyframe
+    # made where tracking was already thin (a bare wall) sets that bar low, and the frames
+    # after it can lose most of the points they started with and never reach it. A rendered
+    # living room (u1, lap 1) went 14 frames with no keyframe while its tracked points fell
+    # 336 -> 143 and gained 1.9 degrees of yaw error. Measured on eight lap-1 runs (no loop
+    # closing; tools/bench_vslam.py's renders and KITTI seq1_51): geometric mean of ATE 0.73x
+    # and of t_err 0.77x the rule's absence (u1 0.066 -> 0.036 m, u2 0.184 -> 0.095), one
+    # worse (office 0.086 -> 0.112), KITTI unchanged (it makes keyframes often anyway);
+    # 0.5-0.75 were alike (0.75 made two more early keyframes on KITTI, whose disparity
+    # offset then read under the threshold, see ``disparity_offset_min``)
     triangulate: bool = True  # also points from pairs of keyframes (far texture); False =
     triangulation: object = None  # stereo points only. TriangulationParams (None = defaults)
     fuse_neighbours: int = 0  # local mapping fuses the new keyframe with this many covisible
@@ -238,6 +250,7 @@ class Tracker:
         self.velocity = np.eye(4)
         self.last_good = np.eye(4)
         self.last_kf_time = -1e9
+        self._tracked_peak = (self.last_kf_time, 0)  # (since which keyframe, most tracked)
         self.n_lost = 0
         self.resets = 0
         self._tree = None  # k-d tree over the current frame's keypoints
@@ -588,7 +601,9 @@ class Tracker:
     def _need_keyframe(self, ts, n_inl, assoc, depth):
         """ORB-SLAM2's stereo rule (local mapping here is never busy): a keyframe when the frame
         tracks under 75 % of the reference keyframe's well-observed points, or when too few
-        close points are tracked while many close ones could be added; also after a time gap."""
+        close points are tracked while many close ones could be added; also when it tracks
+        under ``keyframe_track_fraction`` of the most points a frame has tracked since the last
+        keyframe, and after a time gap."""
         ref = self.map.keyframes[-1]
         ids = ref.point_ids[ref.point_ids >= 0]
         min_obs = 2 if len(self.map.keyframes) > 1 else 1  # seen from two keyframes
@@ -598,6 +613,10 @@ class Tracker:
         untracked_close = int((close & (assoc < 0)).sum())
         need_close = tracked_close < 100 and untracked_close > 70
         weak = n_inl < 0.75 * ref_tracked or need_close
+        since, peak = self._tracked_peak
+        peak = max(peak if since == self.last_kf_time else 0, n_inl)
+        self._tracked_peak = (self.last_kf_time, peak)
+        weak |= n_inl < self.p.keyframe_track_fraction * peak
         return n_inl > 15 and (weak or ts - self.last_kf_time >= self.p.keyframe_max_gap_s)
 
     def _local_mapping(self, kf):
