@@ -152,12 +152,15 @@ class TrackerParams:
     # made where tracking was already thin (a bare wall) sets that bar low, and the frames
     # after it can lose most of the points they started with and never reach it. A rendered
     # living room (u1, lap 1) went 14 frames with no keyframe while its tracked points fell
-    # 336 -> 143 and gained 1.9 degrees of yaw error. Measured on eight lap-1 runs (no loop
-    # closing; tools/bench_vslam.py's renders and KITTI seq1_51): geometric mean of ATE 0.73x
-    # and of t_err 0.77x the rule's absence (u1 0.066 -> 0.036 m, u2 0.184 -> 0.095), one
-    # worse (office 0.086 -> 0.112), KITTI unchanged (it makes keyframes often anyway);
-    # 0.5-0.75 were alike (0.75 made two more early keyframes on KITTI, whose disparity
-    # offset then read under the threshold, see ``disparity_offset_min``)
+    # 336 -> 143 and gained 1.9 degrees of yaw error. Measured (geometric means of the ATE
+    # ratio to the rule's absence; drift is a chaotic function of when keyframes come, so
+    # single runs swing 3x either way): tools/bench_vslam.py's seven rendered lap-1 runs,
+    # 0.73 without loop closing and 0.66 with it (u1 0.066 -> 0.015 m, office 0.086 -> 0.112);
+    # twelve other renders (three worlds, seeds 101-209), 0.93 without and 0.79 with loop
+    # closing (eight better, three worse, the worst a corridor 0.080 -> 0.244 m); KITTI
+    # seq1_51 unchanged (it makes keyframes often anyway). On the twelve, 0.5 gave 1.18 and
+    # 0.8 0.90 without loop closing; 0.75 made two more early keyframes on KITTI, whose
+    # disparity offset then read under ``disparity_offset_min``
     triangulate: bool = True  # also points from pairs of keyframes (far texture); False =
     triangulation: object = None  # stereo points only. TriangulationParams (None = defaults)
     fuse_neighbours: int = 0  # local mapping fuses the new keyframe with this many covisible
