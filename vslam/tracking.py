@@ -157,10 +157,11 @@ class TrackerParams:
     # single runs swing 3x either way): tools/bench_vslam.py's seven rendered lap-1 runs,
     # 0.73 without loop closing and 0.66 with it (u1 0.066 -> 0.015 m, office 0.086 -> 0.112);
     # twelve other renders (three worlds, seeds 101-209), 0.93 without and 0.79 with loop
-    # closing (eight better, three worse, the worst a corridor 0.080 -> 0.244 m); KITTI
-    # seq1_51 unchanged (it makes keyframes often anyway). On the twelve, 0.5 gave 1.18 and
-    # 0.8 0.90 without loop closing; 0.75 made two more early keyframes on KITTI, whose
-    # disparity offset then read under ``disparity_offset_min``
+    # closing (seven better by over 3 %, one within 3 %, four worse: the worst a corridor
+    # 0.080 -> 0.244 m, two by about 1 mm); KITTI seq1_51 unchanged (it makes keyframes often
+    # anyway). On the twelve, 0.5 gave 1.18 and 0.8 0.90 without loop closing; 0.75 made two
+    # more keyframes early on KITTI, whose disparity offset, read at the eighth keyframe,
+    # then read +0.04, under ``disparity_offset_min``
     triangulate: bool = True  # also points from pairs of keyframes (far texture); False =
     triangulation: object = None  # stereo points only. TriangulationParams (None = defaults)
     fuse_neighbours: int = 0  # local mapping fuses the new keyframe with this many covisible
