@@ -697,29 +697,33 @@ def test_maps_a_rendered_stretch(stretch, tmp_path):
 
 
 def test_features_made_ahead_track_as_features_made_in_track(stretch):
-    """`vslam map` makes the next frame's features in a thread while this one is tracked;
-    they never read the map, so tracking sees what it would have made itself: the same
-    poses, bit for bit, and the same keyframes."""
+    """`vslam map` makes the next frames' features in a thread (several frames ahead) while
+    this one is tracked; they never read the map, so tracking sees what it would have made
+    itself: the same poses, bit for bit, and the same keyframes, however far ahead."""
+    from collections import deque
     from vslam.tracking import Tracker, TrackerParams
     seq = open_sequence(stretch)
     frames = [seq.frame(i, depth=False) for i in range(40)]
     runs = []
-    for ahead in (False, True):
+    for ahead in (0, 1, 3):
         t = Tracker(seq.camera, TrackerParams(loop_closing=False, mapping_after_frames=0))
         poses, kfs = [], []
-        fut = t.features_ahead(frames[0].left_gray, frames[0].right_gray) if ahead else None
+        queue = deque(t.features_ahead(f.left_gray, f.right_gray) for f in frames[:ahead])
         for i, f in enumerate(frames):
-            cur = fut
-            if ahead and i + 1 < len(frames):
-                fut = t.features_ahead(frames[i + 1].left_gray, frames[i + 1].right_gray)
+            cur = queue.popleft() if ahead else None
+            if ahead and i + ahead < len(frames):
+                queue.append(t.features_ahead(frames[i + ahead].left_gray,
+                                              frames[i + ahead].right_gray))
             info = t.track(i, f.timestamp, f.left_gray, f.right_gray, cur)
             poses.append(info["pose"])
             kfs.append(info["keyframe"])
         t.finish()
         runs.append((poses, kfs))
-    (p0, k0), (p1, k1) = runs
-    assert k0 == k1 and sum(k0) >= 3
-    assert all(a is not None and np.array_equal(a, b) for a, b in zip(p0, p1))
+    p0, k0 = runs[0]
+    assert sum(k0) >= 3
+    for p1, k1 in runs[1:]:
+        assert k0 == k1
+        assert all(a is not None and np.array_equal(a, b) for a, b in zip(p0, p1))
 
 
 def test_first_frame_in_a_turn_is_not_taken_for_a_sideways_step(tmp_path):

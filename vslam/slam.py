@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import resource
 import time
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,12 @@ from .io.trajectory import Trajectory, format_kitti, format_tum
 from .io.mapfile import save_map
 from .runtime import collector_paused
 from .tracking import Tracker, TrackerParams
+
+FEATURES_AHEAD = 3  # frames whose features are made ahead of the one being tracked: while
+# tracking waits for a local BA, the other core makes the features of the frames after it.
+# Frame loop, ms a frame, 1 / 3 ahead (three alternating runs each, 2 cores): u1 lap 1
+# 31.6-32.7 / 28.8-29.8 (cores busy 1.55 / 1.67), lr1 28.4-29.5 / 26.3-27.0, KITTI seq1_51
+# 59.9-61.5 / 57.6-61.3; 5 or 8 ahead as 3. The same features, in the same order: the same run
 
 
 def write_ply(path: Path, xyz: np.ndarray) -> None:
@@ -48,15 +55,20 @@ def _run(seq, tracker, startup, out, max_frames, force, progress) -> dict:
     # peak RSS so far: libraries, compiled kernels, the helper started (memory growth is
     # measured from here)
     rss_start = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    frames = seq.prefetch(range(n), depth=False)
-    # one frame ahead: the next frame's features are made while this one is tracked
-    nxt = next(frames, None)
-    ahead = tracker.features_ahead(nxt.left_gray, nxt.right_gray) if nxt is not None else None
+    frames = seq.prefetch(range(n), depth=False, ahead=FEATURES_AHEAD + 2)
+    # the next frames' features are made while this one is tracked (in order, one at a time)
+    ahead = deque()
+
+    def top_up():
+        while len(ahead) < FEATURES_AHEAD:
+            nxt = next(frames, None)
+            if nxt is None:
+                return
+            ahead.append((nxt, tracker.features_ahead(nxt.left_gray, nxt.right_gray)))
+    top_up()
     for i in range(n):
-        f, features = nxt, ahead
-        nxt = next(frames, None)
-        ahead = (tracker.features_ahead(nxt.left_gray, nxt.right_gray) if nxt is not None
-                 else None)
+        f, features = ahead.popleft()
+        top_up()
         info = tracker.track(i, f.timestamp, f.left_gray, f.right_gray, features)
         kfs = tracker.map.keyframes
         if info["pose"] is not None and kfs:
