@@ -933,3 +933,31 @@ def test_window_matches_against_brute_force():
         want = near[b] if hd[b] <= 80 and hd[b] < 0.85 * second else -1
         assert feat[q] == want and (want < 0 or dist[q] == hd[b])
     assert 0.3 * m < (feat >= 0).sum() < m and (feat[:5] == -1).all()
+
+
+def test_two_nearest_is_opencvs_brute_force_knn():
+    """The numba descriptor matcher (PnP recovery, loop verification, relocalization) gives
+    OpenCV's BFMatcher.knnMatch(k=2) distances, and its nearest row wherever the two nearest
+    differ (a tie fails the ratio test whichever row is named); with one row, no second."""
+    import cv2
+    from vslam.features import two_nearest
+    rng = np.random.default_rng(7)
+    b = rng.integers(0, 256, (400, 32), dtype=np.uint8)
+    b[6] = b[5]  # a tie for whatever is nearest to them
+    src = rng.integers(0, 400, 300)
+    a = b[src] ^ (rng.random((300, 32)) < 0.15).astype(np.uint8)  # near a row, not on it
+    a[:50] = rng.integers(0, 256, (50, 32), dtype=np.uint8)  # near nothing
+    a[50] = b[5]
+    best, d1, d2 = two_nearest(a, b)
+    pairs = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(a, b, k=2)
+    assert np.array_equal(d1, [p[0].distance for p in pairs])
+    assert np.array_equal(d2, [p[1].distance for p in pairs])
+    differ = d1 < d2
+    assert differ.sum() > 250 and d1[50] == d2[50] == 0
+    assert np.array_equal(best[differ], [p[0].trainIdx for p, k in zip(pairs, differ) if k])
+    # a row made from another finds it (or its twin)
+    assert np.all((best[51:] == src[51:]) | np.isin(src[51:], [5, 6]))
+    one, e1, e2 = two_nearest(a[:3], b[:1])
+    assert np.array_equal(one, [0, 0, 0]) and np.all(e2 == 2 ** 30)
+    assert np.array_equal(e1, [p[0].distance for p in
+                               cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(a[:3], b[:1], k=2)])

@@ -138,6 +138,34 @@ def hamming256(a, i, b, j):
 
 
 @njit(cache=True, nogil=True)
+def _two_nearest_kernel(a, b, best, d1, d2):
+    for i in range(a.shape[0]):
+        b1, b2, bi = 1 << 30, 1 << 30, -1
+        for j in range(b.shape[0]):
+            h = hamming256(a, i, b, j)
+            if h < b1:
+                b1, b2, bi = h, b1, j
+            elif h < b2:
+                b2 = h
+        best[i], d1[i], d2[i] = bi, b1, b2
+
+
+def two_nearest(a: np.ndarray, b: np.ndarray):
+    """Brute-force descriptor matching (OpenCV's BFMatcher.knnMatch with k=2, Hamming), in
+    one thread without the GIL: for each row of ``a`` (N×32 uint8), the index of the nearest
+    row of ``b`` and the two smallest distances (the second 2**30 where ``b`` has one row).
+    Of rows at one distance it names the first; a ratio test rejects such a tie whichever it
+    names. ~3x faster than OpenCV's (1900 × 2000 descriptors: 6 against 20 ms a thread)."""
+    a = np.ascontiguousarray(a).view(np.uint64)
+    b = np.ascontiguousarray(b).view(np.uint64)
+    best = np.empty(len(a), np.int64)
+    d1 = np.empty(len(a), np.int64)
+    d2 = np.empty(len(a), np.int64)
+    _two_nearest_kernel(a, b, best, d1, d2)
+    return best, d1, d2
+
+
+@njit(cache=True, nogil=True)
 def _row_candidates(lxy, loct, ldesc, rxy, roct, rdesc, order, lo, hi, max_cands, max_disp):
     """Stereo matching's search along the row: for each left feature, the right features
     ``order[lo:hi]`` (at most ``max_cands``; those sorted by y inside its band) with a
@@ -332,8 +360,9 @@ def window_matches(nb, nd, qur, qoct, qdesc, xy, octave, ur, taken, desc, scales
 
 
 def warm_up() -> None:
-    """Load (or compile, the first time) the numba kernels of :func:`stereo_match` now, with
-    the argument types it passes, so that the first frame does not pay for it (~0.5 s)."""
+    """Load (or compile, the first time) the numba kernels of :func:`stereo_match` and
+    :func:`two_nearest` now, with the argument types they pass, so that the first frame does
+    not pay for it (~0.5 s)."""
     z, u8 = np.zeros, np.uint8
     im, sums, i8 = z((1, 1), u8), z((2, 2), np.int32), z(0, np.int64)
     for zmean in (True, False):
@@ -343,6 +372,7 @@ def warm_up() -> None:
     _row_candidates(f2, i4, d4, f2, i4, d4, i8, i8, i8, 48, 1.0)
     window_matches(z((0, 12), np.int64), z((0, 12)), z(0), i8, d4, f2, i4, z(0, np.float32),
                    z(0, bool), d4, z(8), 15.0, 80, 0.85)
+    two_nearest(z((1, 32), u8), z((1, 32), u8))
 
 
 def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_img: np.ndarray,

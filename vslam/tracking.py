@@ -14,7 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import features, pose, triangulate
-from .features import Features, ORBExtractor, ORBParams, stereo_match
+from .features import Features, ORBExtractor, ORBParams, stereo_match, two_nearest
 from .geometry import inv_pose, rigid, rotation_angle
 from .map import KeyFrame, Map
 from .optimize import (apply_ba, ba_problem, ba_result, ba_task, drop_gross_outliers,
@@ -36,13 +36,11 @@ def pnp_from_descriptors(fl, mp, pts, K, ratio: float = 0.8, max_dist: int = 64,
     relocalization."""
     if len(pts) < min_matches or len(fl) < min_matches:
         return None
-    pairs = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(fl.desc, mp.desc[pts], k=2)
-    good = [(a.queryIdx, a.trainIdx) for a, *b in pairs
-            if a.distance < max_dist and (not b or a.distance < ratio * b[0].distance)]
-    if len(good) < min_matches:
+    best, d1, d2 = two_nearest(fl.desc, mp.desc[pts])
+    qi = np.flatnonzero((d1 < max_dist) & (d1 < ratio * d2))
+    if len(qi) < min_matches:
         return None
-    qi = np.array([g[0] for g in good])
-    ti = pts[np.array([g[1] for g in good])]
+    ti = pts[best[qi]]
     ok, rvec, tvec, inl = cv2.solvePnPRansac(mp.xyz[ti], fl.xy[qi].astype(np.float64), K, None,
                                              iterationsCount=iterations, reprojectionError=3.0,
                                              confidence=0.999, flags=cv2.SOLVEPNP_EPNP)
