@@ -143,9 +143,13 @@ class Map:
                 other.covisible[kf.id] = n
 
     def points_of(self, kfs) -> np.ndarray:
-        ids = [k.point_ids[k.point_ids >= 0] for k in kfs]
-        ids = np.unique(np.concatenate(ids)) if ids else np.zeros(0, int)
-        return ids[self.alive[ids]]
+        """The live points the keyframes ``kfs`` observe, each once, in id order."""
+        # (a mask over the points, not np.unique of the keyframes' ids: no sort of ~24k ids
+        # for the local map's twelve keyframes every frame)
+        seen = np.zeros(self.n_points, bool)
+        for k in kfs:
+            seen[k.point_ids[k.point_ids >= 0]] = True
+        return np.flatnonzero(seen & self.alive[:self.n_points])
 
     @property
     def live_points(self) -> np.ndarray:
