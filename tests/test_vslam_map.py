@@ -395,6 +395,31 @@ def test_global_ba_straightens_a_bent_chain_within_its_iterations():
     assert err[1e-6] < 0.015 and err[1e-4] > 0.03, err
 
 
+def test_global_ba_rounds_stop_when_nothing_is_left_to_gain():
+    """The final global BA goes round after round (up to ``global_ba_rounds``) while a round
+    still took three or more iterations, and, from the second on, removed at least
+    ``global_ba_more_outliers`` of its observations as outliers."""
+    from vslam.tracking import Tracker, TrackerParams
+    cam, mp, _, _ = _bent_corridor(np.random.default_rng(3))
+
+    def rounds_run(script, n_rounds):
+        t = Tracker(cam, TrackerParams(global_ba_rounds=n_rounds))
+        t.map = mp
+        t.loop.loops = ["a closed loop"]
+        run = iter(script)
+        t._global_ba = lambda: dict(done=True, seconds=1.0, observations=10000,
+                                    **dict(zip(("iterations", "outliers_removed"), next(run))))
+        t.finish()
+        return t.global_ba_info["rounds"], t.global_ba_info["seconds"]
+
+    assert TrackerParams().global_ba_more_outliers == 0.001  # 10 of these 10000
+    assert rounds_run([(5, 0), (5, 10), (5, 10), (5, 0)], 4) == (4, 4.0)
+    assert rounds_run([(5, 0), (5, 9), (5, 10)], 3) == (2, 2.0)  # too few removed in round 2
+    assert rounds_run([(5, 0), (2, 50), (5, 10)], 3) == (2, 2.0)  # round 2 converged
+    assert rounds_run([(2, 50), (5, 10)], 3) == (1, 1.0)
+    assert rounds_run([(5, 50), (5, 50), (5, 50)], 2) == (2, 2.0)
+
+
 def test_frames_are_refitted_to_the_final_map():
     """A frame's inlier observations, kept from tracking, place it on the map as it ends: a
     guess 5 cm / 1 deg off comes back to the truth; too few surviving points, or a refit that

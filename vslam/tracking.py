@@ -182,6 +182,14 @@ class TrackerParams:
     # observations left out as gross outliers are looked at again too). Corridor 3 laps,
     # keyframe ATE after round 1 / 2 / 3: 0.0254 / 0.0208 / 0.0194 m (10, 8, 5 iterations);
     # all frames, 2 rounds: 0.0201 m, 3 rounds: 0.0175 m (one run each; ~8 s more at the end)
+    global_ba_more_outliers: float = 0.001  # a round after the second only when the one
+    # before removed at least this fraction of its observations as outliers: a third round
+    # re-solved from a map where almost nothing was removed gains nothing. Keyframe ATE after
+    # round 2 / 3, with the outliers round 2 removed (tools/bench_vslam.py's loop-closed
+    # renders): corridor seed 9 0.0152 / 0.0148 m (415 of 315k observations, 0.13 %: kept),
+    # office seed 41 0.0512 / 0.0508 (25 of 67k: skipped, 1.0 s saved), corridor seed 51
+    # 0.0077 / 0.0077 (107 of 189k: 3.1 s saved), living room seed 31 0.0096 / 0.0096 (1 of
+    # 55k: 1.25 s saved); the others stop after round 2 anyway
     global_ba_max_depth_baselines: float = 1000.0  # points further away are left out of it
     global_ba_lambda_min: float = 1e-6  # its LM damping never goes lower. Marquardt's
     # damping scales with the Hessian's diagonal, so a floor of 1e-4 held back the map's
@@ -814,8 +822,13 @@ class Tracker:
                 rounds = []
                 for _ in range(max(1, self.p.global_ba_rounds)):
                     rounds.append(self._global_ba())
-                    if not rounds[-1]["done"] or rounds[-1]["iterations"] < 3:
+                    last = rounds[-1]
+                    if not last["done"] or last["iterations"] < 3:
                         break  # nothing more to gain
+                    if len(rounds) >= 2 and (last["outliers_removed"]
+                                             < self.p.global_ba_more_outliers
+                                             * last["observations"]):
+                        break  # (nor from a map that lost next to no outliers)
                 self.global_ba_info = dict(rounds[-1], rounds=len(rounds),
                                            seconds=sum(r.get("seconds", 0.0) for r in rounds),
                                            per_round=rounds)
