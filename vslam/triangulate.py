@@ -47,7 +47,11 @@ def _band_search(lines, band_sq, x2, oct1, oct2, max_gap, d1, d2):
     second = np.full(n1, 1 << 20, np.int32)
     arg = np.full(n1, -1, np.int64)
     xs, ys = x2[:, 0].copy(), x2[:, 1].copy()
-    near = np.empty(n2, np.bool_)
+    # the band test's outcome per feature as bytes, read back 8 at a time: a line's band
+    # holds a few percent of the features, and a zero word skips eight of them at once
+    n_words = (n2 + 7) // 8
+    near = np.zeros(8 * n_words, np.uint8)  # (the padding stays 0: never in a band)
+    words = near.view(np.uint64)
     for i in range(n1):
         a, b, c = lines[i, 0], lines[i, 1], lines[i, 2]
         for j in range(n2):  # the band test first, in a loop the compiler vectorises
@@ -55,14 +59,17 @@ def _band_search(lines, band_sq, x2, oct1, oct2, max_gap, d1, d2):
             near[j] = e * e < band_sq[j]
         o = oct1[i]
         b1, b2, j1 = 1 << 20, 1 << 20, -1
-        for j in range(n2):
-            if not near[j] or abs(oct2[j] - o) > max_gap:
+        for w in range(n_words):
+            if words[w] == 0:
                 continue
-            h = hamming256(d1, i, d2, j)
-            if h < b1:
-                b2, b1, j1 = b1, h, j
-            elif h < b2:
-                b2 = h
+            for j in range(8 * w, 8 * w + 8):
+                if near[j] == 0 or abs(oct2[j] - o) > max_gap:
+                    continue
+                h = hamming256(d1, i, d2, j)
+                if h < b1:
+                    b2, b1, j1 = b1, h, j
+                elif h < b2:
+                    b2 = h
         best[i], second[i], arg[i] = b1, b2, j1
     return best, second, arg
 
