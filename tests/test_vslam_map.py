@@ -289,7 +289,7 @@ def test_bundle_adjustment_orderings_reach_the_same_optimum():
     COLAMD's order, global BA's) and GTSAM's METIS and COLAMD orderings solve the same
     problem: the same poses and points, at the truth."""
     from vslam.map import Map
-    from vslam.optimize import ba_problem, solve_ba
+    from vslam.optimize import _pose_colamd, ba_problem, solve_ba
     rng = np.random.default_rng(2)
     cam, Pw = _scene(rng, 200)
     mp = Map()
@@ -301,6 +301,8 @@ def test_bundle_adjustment_orderings_reach_the_same_optimum():
         out[order] = res
         err = max(np.linalg.norm(T[:3, 3] - truth[k][:3, 3]) for k, (_, T) in res.poses.items())
         assert err < 0.01, (order, err)
+    prob = ba_problem(kfs, {0}, mp)
+    assert sorted(_pose_colamd(prob)) == sorted(prob.poses)  # each keyframe once
     for order in ("points_first_colamd", "METIS", "COLAMD"):
         for k, (_, T) in out[order].poses.items():
             assert np.abs(T - out["points_first"].poses[k][1]).max() < 1e-6

@@ -273,8 +273,11 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
         for k in sorted(prob.poses):
             order.push_back(x0 + k)
     elif ordering == "points_first_colamd":  # points, then the poses in COLAMD's order
-        order = gtsam.Ordering.ColamdConstrainedLastNonlinearFactorGraph(
-            graph, [x0 + k for k in sorted(prob.poses)], False)
+        order = gtsam.Ordering()
+        for p in prob.points.tolist():
+            order.push_back(p)
+        for k in _pose_colamd(prob):
+            order.push_back(x0 + k)
     if ordering in ("points_first", "points_first_colamd"):
         params.setOrdering(order)
         # sequential elimination: with these orderings (a clique per point, then the poses)
@@ -314,6 +317,31 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
                                      prob.ur[o], inv_sigma2_levels[prob.level[o]], cam)
         outliers.append(o[chi2 > np.where(st, CHI2_STEREO, CHI2_MONO)])
     return BAResult(poses, prob.points, xyz, np.concatenate(outliers))
+
+
+def _pose_colamd(prob: BAProblem) -> list:
+    """The problem's keyframe ids in a fill-reducing (COLAMD) order for the reduced camera
+    system, the poses' system once the points are eliminated, where two poses are linked
+    when they see a common point. GTSAM's constrained COLAMD (points first, the poses last)
+    works that out from every factor of the whole graph, hundreds of thousands in a global
+    BA. Corridor seed 9's (298 keyframes, 315k observations): its ordering took 0.9-1.1 s a
+    round against 0.09 s here, and the whole solve 14.6-16.2 s against 12.4-13.0 (the same
+    solution to 1e-7 m)."""
+    import gtsam
+    import scipy.sparse as sp
+    from gtsam.symbol_shorthand import X
+    ids = np.array(sorted(prob.poses))
+    A = sp.csr_matrix((np.ones(prob.kf.size, np.float32),
+                       (np.searchsorted(prob.points, prob.pid), np.searchsorted(ids, prob.kf))),
+                      shape=(prob.points.size, ids.size))
+    linked = sp.triu(A.T @ A, 1).tocoo()
+    g = gtsam.SymbolicFactorGraph()
+    for k in ids.tolist():
+        g.push_factor(X(k))
+    for i, j in zip(ids[linked.row].tolist(), ids[linked.col].tolist()):
+        g.push_factor(X(i), X(j))
+    order = gtsam.Ordering.Colamd(gtsam.VariableIndex(g))
+    return [gtsam.Symbol(order.at(i)).index() for i in range(order.size())]
 
 
 def ba_task(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray, iterations: int = 8,

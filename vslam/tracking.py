@@ -877,7 +877,10 @@ class Tracker:
                        # a long chain of poses with loops: points first, then the poses in
                        # COLAMD's order. Same solution as METIS (to 1e-14), measured on the
                        # final global BAs: living room 3 laps 4.09 -> 2.25 s, corridor 3 laps
-                       # (497 keyframes, 540k observations) 36.3 -> 29.3 s
+                       # (497 keyframes, 540k observations) 36.3 -> 29.3 s; that order found
+                       # on the poses' own graph (optimize._pose_colamd), round 1 of corridor
+                       # seed 9 / corridor seed 51 / living room 3 laps 14.6-16.2 / 5.6-6.2 /
+                       # 2.0-3.1 -> 12.4-13.0 / 5.0-5.3 / 1.8 s (three alternating runs each)
                        ordering="points_first_colamd",
                        diagonal_damping=True, lambda_initial=1e-3,
                        lambda_min=self.p.global_ba_lambda_min)
