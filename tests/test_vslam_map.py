@@ -101,6 +101,38 @@ def test_stereo_matching_refuses_repeated_texture():
     assert gross(1.0)[1] > 0.15
 
 
+def test_orb_high_threshold_only_where_it_fills_the_extractor():
+    """A crisp texture fills the extractor at FAST threshold 20 and is taken there (the
+    features a threshold-20 extractor gives); a faint one is not (the threshold-7 features),
+    and the next images skip the threshold-20 pass until ``HIGH_RETRY`` have gone by."""
+    import cv2
+    rng = np.random.default_rng(5)
+    crisp = cv2.GaussianBlur(rng.integers(0, 256, (480, 640)).astype(np.uint8), (5, 5), 1.5)
+    faint = (128 + (crisp.astype(int) - 128) // 3).astype(np.uint8)  # (no corner at 20)
+    both = ORBExtractor(ORBParams(n_features=300, fast_threshold=7, fast_threshold_high=20))
+    at = {t: ORBExtractor(ORBParams(n_features=300, fast_threshold=t)) for t in (7, 20)}
+    for img, t in ((crisp, 20), (faint, 7)):
+        got, want = both(img), at[t](img)
+        assert len(got) == 300
+        assert np.array_equal(got.xy, want.xy) and np.array_equal(got.desc, want.desc), t
+    calls = []
+
+    class Counted:  # the threshold-20 ORB, its calls counted
+        def __init__(self, orb):
+            self.orb = orb
+
+        def __getattr__(self, name):
+            calls.append(name)
+            return getattr(self.orb, name)
+    both.orb_high = Counted(both.orb_high)
+    for _ in range(ORBExtractor.HIGH_RETRY - 1):
+        both(faint)
+    assert calls == []  # (skipped since the first faint image)
+    assert np.array_equal(both(crisp).xy, at[7](crisp).xy)  # the last one skipped
+    assert calls == []
+    assert np.array_equal(both(crisp).xy, at[20](crisp).xy) and len(calls) == 1
+
+
 def test_stereo_matching_refuses_occlusion_boundaries():
     """A textured box (disparity 8) in front of a textured wall (disparity 5), noise 3 grey
     levels. Corners on the box's right edge see the box in one half of the SAD window and the

@@ -47,7 +47,8 @@ class ORBParams:
     fast_threshold: int = 12
     cell: int = 32  # grid cell size, pixels
     oversample: float = 2.0  # corners detected per corner kept (the grid picks among them)
-    fast_threshold_high: int = 0  # > 0: try this threshold first, the low one only if too few
+    fast_threshold_high: int = 0  # > 0: try this threshold first; the low one unless it
+    # finds every corner the extractor keeps (n_features · oversample, before the grid)
     fast_threshold_min: int = 0  # > 0: a bare frame (under min_corners corners) is searched again
     min_corners: int = 400  # ... at this lower threshold (faint texture: a grey cabinet, tiles);
     # corners per 640×480 image, scaled with the image area
@@ -58,11 +59,14 @@ _RESPONSE, _OCTAVE = attrgetter("response"), attrgetter("octave")  # (faster tha
 
 class ORBExtractor:
     ONE_PASS_UP_TO = 1.3  # corners found per corner kept (see __call__)
+    HIGH_RETRY = 30  # an image with too few corners at the high threshold: the next this many
+    # go straight to the low one (rooms of faint texture would pay for two passes every image)
 
     def __init__(self, p: ORBParams | None = None):
         self.p = p or ORBParams()
         p = self.p
         self._last_found = 0  # corners the last image gave (one extractor per camera)
+        self._skip_high = 0  # images left before the high threshold is tried again
 
         def orb(threshold):  # one OpenCV ORB per FAST threshold, otherwise alike
             return cv2.ORB_create(nfeatures=int(p.n_features * p.oversample),
@@ -86,8 +90,12 @@ class ORBExtractor:
         one_pass = self._last_found <= self.ONE_PASS_UP_TO * p.n_features
         detect = ((lambda orb: orb.detectAndCompute(gray, None)) if one_pass
                   else (lambda orb: (orb.detect(gray, None), None)))
-        kps, desc = detect(self.orb_high) if self.orb_high is not None else ((), None)
-        if len(kps) < p.n_features * min(p.oversample, 1.5):
+        kps, desc = ((), None)
+        if self.orb_high is not None and self._skip_high == 0:
+            kps, desc = detect(self.orb_high)
+        if len(kps) < int(p.n_features * p.oversample):  # (the high threshold: all it keeps)
+            if self.orb_high is not None:  # too few at the high threshold: not tried again
+                self._skip_high = self.HIGH_RETRY if self._skip_high == 0 else self._skip_high - 1
             kps, desc = detect(self.orb)
         if self.orb_min is not None and len(kps) < p.min_corners * gray.size / (640 * 480):
             kps, desc = detect(self.orb_min)

@@ -57,7 +57,16 @@ def pnp_from_descriptors(fl, mp, pts, K, ratio: float = 0.8, max_dist: int = 64,
 class TrackerParams:
     n_features: int = 2000
     fast_threshold: int = 7  # low: the grid keeps each cell's strongest corners anyway
-    fast_threshold_high: int = 0
+    fast_threshold_high: int = 20  # an image this threshold alone fills (it finds every
+    # corner the extractor keeps before the grid picks: 2 x n_features) is taken at it, as
+    # ORB-SLAM takes its cells at 20 (vslam.features.ORBExtractor; 0 = never). KITTI seq1_51
+    # fills it in every image, the rendered rooms in none (they stay at fast_threshold).
+    # KITTI, 7 / 20: ATE 0.025 / 0.026 m as is, 0.025-0.085 (mean 0.058) / 0.026 (all four)
+    # over bench_vslam's four perturbed runs, and started 1, 2, 3, 4 or 6 frames later (where
+    # the self-calibration reads under its threshold) 0.102, 0.082, 0.097, 0.093, 0.088 /
+    # 0.087, 0.079, 0.074, 0.067, 0.070 m (t_err 0.76-0.85 / 0.70-0.77 %); its features
+    # cost ~15 ms less CPU a frame (the frame loop, bound by tracking and the local BA, no
+    # faster)
     fast_threshold_min: int = 4  # bare frames (under 400 corners per 640×480 at fast_threshold)
     oversample: float = 2.0
     stereo_ratio: float = 0.8  # a stereo match must beat any other on its row by this ratio
