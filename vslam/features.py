@@ -59,6 +59,11 @@ _RESPONSE, _OCTAVE = attrgetter("response"), attrgetter("octave")  # (faster tha
 
 class ORBExtractor:
     ONE_PASS_UP_TO = 1.3  # corners found per corner kept (see __call__)
+    HIGH_FILL = 1.0  # the high threshold is taken where it finds this fraction of all the
+    # corners the extractor keeps (n_features · oversample, before the grid picks). 0.75
+    # takes 17-30 % of the rendered rooms' images at 20, the rest at 7: lap-1 ATE without
+    # loop closing 1.0 / 0.75, living room 0.0199 / 0.0203 m, seed 31 0.0265 / 0.028, seed 71
+    # 0.0150 / 0.0156, corridor seed 51 0.078 / 0.096, corridor seed 9 0.248 / 0.245
     HIGH_RETRY = 30  # an image with too few corners at the high threshold: the next this many
     # go straight to the low one (rooms of faint texture would pay for two passes every image)
 
@@ -93,7 +98,7 @@ class ORBExtractor:
         kps, desc = ((), None)
         if self.orb_high is not None and self._skip_high == 0:
             kps, desc = detect(self.orb_high)
-        if len(kps) < int(p.n_features * p.oversample):  # (the high threshold: all it keeps)
+        if len(kps) < int(self.HIGH_FILL * p.n_features * p.oversample):
             if self.orb_high is not None:  # too few at the high threshold: not tried again
                 self._skip_high = self.HIGH_RETRY if self._skip_high == 0 else self._skip_high - 1
             kps, desc = detect(self.orb)
