@@ -155,6 +155,23 @@ def drop_weak_points(prob: BAProblem, min_parallax_deg: float = 1.0) -> BAProble
     return _keep_observations(prob, _held_points(prob, keep, min_parallax_deg))
 
 
+def thin_observations(prob: BAProblem, max_per_point: int) -> BAProblem | None:
+    """``prob`` with at most ``max_per_point`` observations of each point, evenly spread over
+    its observers in keyframe order (every one kept where it has no more). The cost of
+    eliminating a point grows with the square of its observations: a corridor's much-fused
+    points reach a hundred and more."""
+    order = np.lexsort((prob.kf, prob.pid))
+    pid = prob.pid[order]
+    starts = np.r_[0, np.flatnonzero(np.diff(pid)) + 1]
+    n = np.diff(np.r_[starts, pid.size])
+    rank = np.arange(pid.size) - np.repeat(starts, n)
+    n = np.repeat(n, n)
+    m = max_per_point
+    keep = np.zeros(pid.size, bool)
+    keep[order] = (n <= m) | ((rank + 1) * m // n > rank * m // n)
+    return _keep_observations(prob, keep)
+
+
 def _held_points(prob: BAProblem, keep: np.ndarray, min_parallax_deg: float) -> np.ndarray:
     """Per observation: whether the ``keep`` observations fix its point (two or more, and a
     stereo one or monocular rays at least ``min_parallax_deg`` apart)."""

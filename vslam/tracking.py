@@ -18,7 +18,7 @@ from .features import Features, ORBExtractor, ORBParams, stereo_match, two_neare
 from .geometry import inv_pose, rigid, rotation_angle
 from .map import KeyFrame, Map
 from .optimize import (apply_ba, ba_problem, ba_result, ba_task, drop_gross_outliers,
-                       drop_weak_points, reprojection_inliers, solve_ba)
+                       drop_weak_points, reprojection_inliers, solve_ba, thin_observations)
 from .pose import optimize_pose
 from .runtime import lower_thread_priority
 from .selfcal import apply_offset, disparity_residuals, estimate_offset
@@ -199,6 +199,15 @@ class TrackerParams:
     # office seed 41 0.0512 / 0.0508 (25 of 67k: skipped, 1.0 s saved), corridor seed 51
     # 0.0077 / 0.0077 (107 of 189k: 3.1 s saved), living room seed 31 0.0096 / 0.0096 (1 of
     # 55k: 1.25 s saved); the others stop after round 2 anyway
+    global_ba_max_observations: int = 30  # a point seen more often takes part in it with
+    # this many observations, spread evenly over its observers (optimize.thin_observations;
+    # 0 = all). The global BA of one tracked map each, with all / 40 / 30 / 20 / 12:
+    # corridor seed 9 (points seen up to 112 times): keyframe ATE 0.0127 / - / 0.0103 /
+    # 0.0096 / 0.0090 m in 30.7 / - / 27.4 / 26.7 / 21.6 s; its lap 1 alone 0.0150 / - /
+    # 0.0136 m in 8.9 / - / 8.5 s; corridor seed 51 0.0141 / 0.0141 / 0.0142 m (another of
+    # its maps: 0.0087 / - / - / 0.0102 / 0.0124, hence not lower); office seed 41 0.0512 /
+    # 0.0512 / 0.0513 (another: 0.0471 / - / - / 0.0471 / 0.0506); living room seeds 31, 71
+    # and 3 laps: no point seen more than 30 times
     global_ba_max_depth_baselines: float = 1000.0  # points further away are left out of it
     global_ba_lambda_min: float = 1e-6  # its LM damping never goes lower. Marquardt's
     # damping scales with the Hessian's diagonal, so a floor of 1e-4 held back the map's
@@ -875,6 +884,8 @@ class Tracker:
         n_obs = int(prob.kf.size)
         max_depth = self.p.global_ba_max_depth_baselines * self.cam.baseline
         prob = drop_gross_outliers(prob, self.cam, self.inv_sigma2, max_depth=max_depth)
+        if prob is not None and self.p.global_ba_max_observations > 0:
+            prob = thin_observations(prob, self.p.global_ba_max_observations)
         if prob is None:
             return dict(done=False, reason="no observations left after gross outliers",
                         seconds=time.perf_counter() - t0)
