@@ -247,7 +247,11 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
     # a pose's the symbol X(keyframe id); the graph is built from arrays, not factor by factor
     # in Python where that can be helped (~5 µs a factor)
     x0 = X(0)
-    # fixed poses: a very tight prior (a hard NonlinearEquality forces slow QR elimination)
+    # fixed poses: a very tight prior (a hard NonlinearEquality forces slow QR elimination).
+    # Fixed keyframes as constant cameras instead (TriangulationFactorCal3_S2 on the point;
+    # a stereo observation as the left and the right camera's): the same poses to 0.1 mm,
+    # but those factors are built one by one in Python. Whole solves, 12 BAs each: corridor
+    # seed 51 1331 -> 1388 ms (1021 of them in optimize()), KITTI seq1_51 711 -> 710 (538)
     tight = gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)
     for k, T in prob.poses.items():
         values.insert(x0 + k, gtsam.Pose3(T))

@@ -20,7 +20,10 @@ FEATURES_AHEAD = 3  # frames whose features are made ahead of the one being trac
 # tracking waits for a local BA, the other core makes the features of the frames after it.
 # Frame loop, ms a frame, 1 / 3 ahead (three alternating runs each, 2 cores): u1 lap 1
 # 31.6-32.7 / 28.8-29.8 (cores busy 1.55 / 1.67), lr1 28.4-29.5 / 26.3-27.0, KITTI seq1_51
-# 59.9-61.5 / 57.6-61.3; 5 or 8 ahead as 3. The same features, in the same order: the same run
+# 59.9-61.5 / 57.6-61.3; 5 or 8 ahead as 3. The same features, in the same order: the same run.
+# 3 / 8 ahead, whole run (alternating): corridor seed 51 58.0, 53.4 / 54.5, 47.9 ms a frame
+# but 64-65 / 60 loops (ATE 0.007-0.011 / 0.012-0.014 m), corridor seed 9 61.3 / 55.9, living
+# room seed 31 40.2, 41.2 / 43.0, 41.8: the local BA the next frame waits for gets less CPU
 
 
 def write_ply(path: Path, xyz: np.ndarray) -> None:

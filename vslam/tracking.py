@@ -228,7 +228,12 @@ class TrackerParams:
     # tracked, so tracking sees what 0 gives it; the BA solves while the next frame's
     # features are extracted). Tried: 4 with a new keyframe waiting for the BA in flight
     # (so that none is built on the map before it): living room 3 laps 37.5-42.5 ->
-    # 37.0-37.5 ms a frame, KITTI 91-98 -> 84-88 ms, but KITTI's ATE 0.073 -> 0.081-0.087 m
+    # 37.0-37.5 ms a frame, KITTI 91-98 -> 84-88 ms, but KITTI's ATE 0.073 -> 0.081-0.087 m.
+    # Again with FAST threshold 20 on KITTI, 1 / 2 / 3: ATE 0.026 / 0.096 / 0.112 m. Also
+    # tried: the BA due one frame before the next keyframe would be (gap to the keyframe
+    # before, less one; at most 5): KITTI as 1 (0.0265 m), corridor seed 51 after-keyframe
+    # frames 31-43 -> 6-7 s, but the frames the BAs then land on 22-29 -> 43-50 s: the two
+    # cores are busy either way (frame loop 69.8, 90.4 / 79.0, 67.9 s, alternating runs)
 
 
 class Tracker:
