@@ -731,6 +731,32 @@ def test_helper_ba_lands_at_its_frame_and_never_across_a_loop_correction():
         t.finish()
 
 
+def test_a_keyframe_right_after_one_with_a_ba_gets_none(monkeypatch):
+    """``ba_skip_consecutive``: a keyframe made on the very next frame after a keyframe whose
+    local BA ran leaves its BA to the keyframe after it, which gets one even when it follows
+    at once; keyframes further apart all get theirs."""
+    from vslam import tracking
+    from vslam.map import Map
+    from vslam.tracking import Tracker, TrackerParams
+    rng = np.random.default_rng(8)
+    cam, Pw = _scene(rng, 50)
+    frames = [0, 5, 6, 7, 8, 10, 11, 13]
+    for skip, want in ((True, [0, 5, 7, 10, 13]), (False, frames)):
+        solved = []
+        monkeypatch.setattr(tracking, "ba_problem",
+                            lambda kfs, fixed, mp, **kw: solved.append(kfs[-1].frame))
+        t = Tracker(cam, TrackerParams(loop_closing=False, mapping_after_frames=0,
+                                       triangulate=False, ba_skip_consecutive=skip))
+        t.map = mp = Map()
+        ids = mp.add_points(Pw, np.zeros((len(Pw), 32), np.uint8), 0)
+        for k, f in enumerate(frames):
+            kf = _keyframe(mp, k, np.eye(4), *_observe(cam, np.eye(4), Pw, rng), ids.copy())
+            kf.frame = f
+            t._local_mapping(kf)
+        assert solved == want and t.n_ba_skipped == len(frames) - len(want)
+        t.finish()
+
+
 def test_maps_a_rendered_stretch(stretch, tmp_path):
     """The whole command on 100 frames (about 4 m with a turn): it keeps tracking, writes every
     output, and the trajectory's ATE stays under 1.5 % of the path length. Why that bound:

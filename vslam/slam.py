@@ -127,7 +127,7 @@ def _run(seq, tracker, startup, out, max_frames, force, progress) -> dict:
                               T_match_query=lp.T_match_query.tolist()))
     summary = dict(frames=n, keyframes=len(kfs), map_points=int(tracker.map.alive.sum()),
                    two_view_points=tracker.n_triangulated, ba_held=tracker.n_ba_held,
-                   ba_dropped=tracker.n_ba_dropped,
+                   ba_dropped=tracker.n_ba_dropped, ba_skipped=tracker.n_ba_skipped,
                    fused_observations=tracker.n_fused_obs, merged_points=tracker.n_merged,
                    loop_fused_observations=tracker.loop.fused if tracker.loop else 0,
                    loop_merged_points=tracker.loop.merged if tracker.loop else 0,

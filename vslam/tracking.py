@@ -137,6 +137,16 @@ class TrackerParams:
     # KITTI seq1_51 6.3 -> 3.8 iterations, 223 -> 164 ms/frame, ATE 0.0855 -> 0.085 m;
     # living room lap-1 ATE 0.047 -> 0.041 m
     ba_fixed: int = 10  # at most this many fixed observer keyframes
+    ba_skip_consecutive: bool = True  # a keyframe made on the frame right after one whose
+    # local BA ran gets none of its own; the next keyframe's BA (its window holds both)
+    # adjusts it. ORB-SLAM's local mapping, still busy with one keyframe when the next
+    # comes, likewise skips a BA. KITTI seq1_51 makes 32 keyframes in 51 frames and skips
+    # 9 BAs: ATE 0.0258 -> 0.0245 m, t_err 0.614 -> 0.605 %, 81.0, 72.3 -> 65.5, 62.9 ms a
+    # frame (alternating runs); started 1, 2, 3, 4, 6 frames later 0.087, 0.079, 0.074,
+    # 0.067, 0.070 -> 0.088, 0.077, 0.074, 0.073, 0.071 m. The renders make a keyframe every
+    # 7-9 frames on average and skip few: within run-to-run noise of before (living room
+    # seed 31 0.0100 -> 0.0098-0.0103 m, corridor seed 51 0.0082 -> 0.0088, 3 laps 0.0158 ->
+    # 0.0159; office 1 lap and seed 71 the same)
     ba_min_parallax_deg: float = 1.0  # local BA leaves out points seen only monocularly
     # whose rays are under this many degrees apart (0 = keep all): their depth is all but
     # free, LM rejects try after try on them, and they tell the poses little. Lap 1 without
@@ -270,6 +280,8 @@ class Tracker:
         self._ba = None  # the BA in flight: problem, future (None: solved here), keyframe
         # id, frames left before it is applied, loop corrections applied when it started
         self._ba_pending = None
+        self._ba_kf_frame = None  # the frame of the last keyframe given a local BA
+        self.n_ba_skipped = 0  # keyframes left to the next one's BA (ba_skip_consecutive)
         self.n_corrections = 0  # loop corrections applied to the map (see _finish_ba)
         self.n_ba_dropped = 0  # BAs solved across a loop correction, not applied
         self.loop = None
@@ -666,6 +678,12 @@ class Tracker:
             a, m = self._fuse(kf)
             self.n_fused_obs += a
             self.n_merged += m
+        if (self.p.ba_skip_consecutive and self._ba_kf_frame is not None
+                and kf.frame - self._ba_kf_frame == 1):
+            self._ba_kf_frame = None  # (so the next keyframe gets one, even right after)
+            self.n_ba_skipped += 1
+            return
+        self._ba_kf_frame = kf.frame
         mp = self.map
         kfs = mp.keyframes
         window_ids = sorted(kf.covisible, key=lambda k: -kf.covisible[k])[:self.p.ba_window - 1]
