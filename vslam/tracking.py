@@ -141,12 +141,15 @@ class TrackerParams:
     # local BA ran gets none of its own; the next keyframe's BA (its window holds both)
     # adjusts it. ORB-SLAM's local mapping, still busy with one keyframe when the next
     # comes, likewise skips a BA. KITTI seq1_51 makes 32 keyframes in 51 frames and skips
-    # 9 BAs: ATE 0.0258 -> 0.0245 m, t_err 0.614 -> 0.605 %, 81.0, 72.3 -> 65.5, 62.9 ms a
-    # frame (alternating runs); started 1, 2, 3, 4, 6 frames later 0.087, 0.079, 0.074,
-    # 0.067, 0.070 -> 0.088, 0.077, 0.074, 0.073, 0.071 m. The renders make a keyframe every
-    # 7-9 frames on average and skip few: within run-to-run noise of before (living room
-    # seed 31 0.0100 -> 0.0098-0.0103 m, corridor seed 51 0.0082 -> 0.0088, 3 laps 0.0158 ->
-    # 0.0159; office 1 lap and seed 71 the same)
+    # 9 BAs: ATE 0.0258 -> 0.0245 m, t_err 0.614 -> 0.605 %, 76.8-90.1 (median 81.9) ->
+    # 65.8-74.9 (71.2) ms a frame over five alternating runs each; started 1, 2, 3, 4, 6
+    # frames later 0.087, 0.079, 0.074, 0.067, 0.070 -> 0.088, 0.077, 0.074, 0.073, 0.071 m.
+    # The renders make a keyframe every 7-9 frames on average and skip few. Without loop
+    # closing (deterministic), ATE: office seed 41 0.265 -> 0.304 m (its lap 1 0.069 ->
+    # 0.088), corridor seed 9 0.241 -> 0.314, living room seed 31 0.066 -> 0.057, corridor
+    # seed 51 0.250 -> 0.188 (its lap 1 0.078 -> 0.064); living room 3 laps, office 1 lap,
+    # seed 71 and the laps 1 of seed 9 and 31 the same. With loop closing all within
+    # run-to-run noise (0.007-0.016 m but office seed 41 0.051-0.055)
     ba_min_parallax_deg: float = 1.0  # local BA leaves out points seen only monocularly
     # whose rays are under this many degrees apart (0 = keep all): their depth is all but
     # free, LM rejects try after try on them, and they tell the poses little. Lap 1 without
