@@ -147,9 +147,9 @@ class TrackerParams:
     # The renders make a keyframe every 7-9 frames on average and skip few. Without loop
     # closing (deterministic), ATE: office seed 41 0.265 -> 0.304 m (its lap 1 0.069 ->
     # 0.088), corridor seed 9 0.241 -> 0.314, living room seed 31 0.066 -> 0.057, corridor
-    # seed 51 0.250 -> 0.188 (its lap 1 0.078 -> 0.064); living room 3 laps, office 1 lap,
-    # seed 71 and the laps 1 of seed 9 and 31 the same. With loop closing all within
-    # run-to-run noise (0.007-0.016 m but office seed 41 0.051-0.055)
+    # seed 51 0.250 -> 0.188 (its lap 1 0.078 -> 0.064), seed 9's lap 1 0.248 -> 0.242;
+    # living room 3 laps, office 1 lap, seed 71 and seed 31's lap 1 the same. With loop
+    # closing: 0.007-0.018 m (office seed 41 0.051), as run-to-run noise moves them anyway
     ba_min_parallax_deg: float = 1.0  # local BA leaves out points seen only monocularly
     # whose rays are under this many degrees apart (0 = keep all): their depth is all but
     # free, LM rejects try after try on them, and they tell the poses little. Lap 1 without
