@@ -977,11 +977,35 @@ def test_merges_chain_and_never_cycle():
     assert m.n_obs[2] == 6 and list(m.alive[:6]) == [False, False, True, True, True, True]
 
 
+def test_feature_grid_gives_the_nearest_within_each_radius():
+    """FeatureGrid's bounded k-nearest query: per query point, the k nearest features within
+    its own radius (inclusive), nearest first and the lower index first among features at
+    the same place (ORB finds a corner at two pyramid levels), as a brute force gives."""
+    from vslam.features import FeatureGrid
+    rng = np.random.default_rng(11)
+    for trial in range(12):
+        n = int(rng.integers(1, 2500))
+        xy = rng.uniform(0, [1241, 376], (n, 2)).astype(np.float32)
+        if trial % 2:  # on a coarse lattice: many features at one place, many equal distances
+            xy = (xy / 4).round() * 4
+        q = rng.uniform(-30, [1270, 400], (200, 2)).round(1)
+        radius = rng.uniform(0, 60, len(q))
+        nb, nd = FeatureGrid(xy).nearest(q, radius, 12)
+        d = np.hypot(*(xy.astype(np.float64)[None] - q[:, None]).transpose(2, 0, 1))
+        for i in range(len(q)):
+            inside = np.flatnonzero(d[i] <= radius[i])
+            want = inside[np.lexsort((inside, d[i][inside]))][:12]
+            k = want.size
+            assert list(nb[i, :k]) == list(want) and np.allclose(nd[i, :k], d[i][want])
+            assert (nb[i, k:] == n).all() and np.isinf(nd[i, k:]).all()
+    assert FeatureGrid(np.zeros((0, 2))).nearest(q[:3], 5.0, 12)[1].shape == (3, 12)
+
+
 def test_window_matches_against_brute_force():
-    """The numba window rules and ratio test over a k-d tree's 12 nearest candidates pick,
-    for each projected point, what a numpy brute force over all features picks."""
-    from scipy.spatial import cKDTree
-    from vslam.features import hamming, window_matches
+    """The numba window rules and ratio test over the grid's 12 nearest candidates pick, for
+    each projected point, what a numpy brute force over all features picks; searched within
+    each point's own window or all within the widest one, the same."""
+    from vslam.features import FeatureGrid, hamming, window_matches
     rng = np.random.default_rng(5)
     n, m, radius = 900, 400, 6.0
     xy = rng.uniform(0, [640, 480], (n, 2)).astype(np.float32)
@@ -998,13 +1022,19 @@ def test_window_matches_against_brute_force():
     qu[:5] = -500.0  # nothing near these
     scales = 1.2 ** np.arange(8)
     rmax = radius * scales[-1]
-    nd, nb = cKDTree(xy).query(np.c_[qu, qv], k=12, distance_upper_bound=rmax)
-    feat, dist = window_matches(nb, nd, qur, qoct, qdesc.view(np.uint64), xy, octave, ur, taken,
-                                desc.view(np.uint64), scales, radius, 80, 0.85)
+    grid = FeatureGrid(xy)
+    reach = radius * np.where(qoct >= 0, scales[np.maximum(qoct, 0)], scales[-1])
+    found = []
+    for r_query in (reach, rmax):
+        nb, nd = grid.nearest(np.c_[qu, qv], r_query, 12)
+        found.append(window_matches(nb, nd, qur, qoct, qdesc.view(np.uint64), xy, octave, ur,
+                                    taken, desc.view(np.uint64), scales, radius, 80, 0.85))
+    feat, dist = found[0]
+    assert (found[1][0] == feat).all() and (found[1][1] == dist).all()
     for q in range(m):
         d = np.hypot(xy[:, 0] - qu[q], xy[:, 1] - qv[q])
         near = np.argsort(d, kind="stable")[:12]
-        near = near[d[near] < rmax]
+        near = near[d[near] <= rmax]
         if near.size == 0:
             assert feat[q] == -1
             continue

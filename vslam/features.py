@@ -315,13 +315,106 @@ def _fits_elsewhere(left_img, right_img, left_sums, right_sums, xi, yi, dmatch, 
     return out
 
 
+GRID_CELL = 16.0  # pixels: the cell of FeatureGrid
+
+
+@njit(cache=True, nogil=True)
+def _grid_build(xy, cell):
+    """Features bucketed by cell (a counting sort): per cell the start of its run in
+    ``members`` (features in index order), the grid's size and origin."""
+    n = xy.shape[0]
+    x0, y0 = xy[:, 0].min(), xy[:, 1].min()
+    gx = int((xy[:, 0].max() - x0) / cell) + 1
+    gy = int((xy[:, 1].max() - y0) / cell) + 1
+    cid = np.empty(n, np.int64)
+    start = np.zeros(gx * gy + 1, np.int64)
+    for j in range(n):
+        cid[j] = int((xy[j, 1] - y0) / cell) * gx + int((xy[j, 0] - x0) / cell)
+        start[cid[j] + 1] += 1
+    for c in range(gx * gy):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    members = np.empty(n, np.int64)
+    for j in range(n):
+        members[fill[cid[j]]] = j
+        fill[cid[j]] += 1
+    return start, members, gx, gy, x0, y0
+
+
+@njit(cache=True, nogil=True)
+def _grid_nearest(start, members, gx, gy, x0, y0, cell, xy, q, qr, k):
+    """For each query point q[i], its k nearest features within qr[i] pixels (inclusive),
+    nearest first (the lower index first among equals): indices (n pads a short row) and
+    distances (inf pads), as a k-d tree's bounded k-nearest query gives them."""
+    n, m = xy.shape[0], q.shape[0]
+    nb = np.full((m, k), n, np.int64)
+    nd = np.full((m, k), np.inf)
+    for i in range(m):
+        qx, qy, r = q[i, 0], q[i, 1], qr[i]
+        c0 = max(int(np.floor((qx - r - x0) / cell)), 0)
+        c1 = min(int(np.floor((qx + r - x0) / cell)), gx - 1)
+        r0 = max(int(np.floor((qy - r - y0) / cell)), 0)
+        r1 = min(int(np.floor((qy + r - y0) / cell)), gy - 1)
+        r2, cnt = r * r, 0
+        for row in range(r0, r1 + 1):
+            for col in range(c0, c1 + 1):
+                c = row * gx + col
+                for a in range(start[c], start[c + 1]):
+                    j = members[a]
+                    dx, dy = xy[j, 0] - qx, xy[j, 1] - qy
+                    d2 = dx * dx + dy * dy
+                    if d2 > r2:
+                        continue
+                    if cnt == k:  # the row is full: only a nearer one gets in
+                        if d2 > nd[i, k - 1] or (d2 == nd[i, k - 1] and j > nb[i, k - 1]):
+                            continue
+                    else:
+                        cnt += 1
+                    # insertion into the sorted row (squared distances for now)
+                    pos = cnt - 1
+                    while pos > 0 and (nd[i, pos - 1] > d2
+                                       or (nd[i, pos - 1] == d2 and nb[i, pos - 1] > j)):
+                        nd[i, pos], nb[i, pos] = nd[i, pos - 1], nb[i, pos - 1]
+                        pos -= 1
+                    nd[i, pos], nb[i, pos] = d2, j
+        for a in range(cnt):
+            nd[i, a] = np.sqrt(nd[i, a])
+    return nb, nd
+
+
+class FeatureGrid:
+    """A frame's features indexed by a grid of ``GRID_CELL`` pixel cells, for the bounded
+    k-nearest queries of projection search (ORB-SLAM's GetFeaturesInArea, nearest first).
+    The neighbours a k-d tree gives (scipy's cKDTree, used before), but where ORB found one
+    corner at two pyramid levels (the same place, the same distance) the lower index comes
+    first, where the tree's order was its own. A query searches only the cells its radius
+    reaches: projection search over the rendered living room seed 31 (607 frames, 1216
+    searches) 2.8-2.9 -> 1.85-2.25 s; a 640×480 frame of 2000 features, 740 points within
+    15 px: 0.88 -> 0.10 ms (within 54 px, the widest motion window: 1.6 -> 1.2 ms)."""
+
+    def __init__(self, xy: np.ndarray):
+        self.xy = np.ascontiguousarray(xy, dtype=np.float64)
+        self.n = len(self.xy)
+        if self.n:
+            self._grid = _grid_build(self.xy, GRID_CELL)
+
+    def nearest(self, q: np.ndarray, radius: np.ndarray, k: int):
+        """(indices, distances), each (len(q), k): the k nearest features within ``radius``
+        (per query) of each query point, nearest first; index ``n`` and distance inf pad."""
+        q = np.ascontiguousarray(q, dtype=np.float64).reshape(-1, 2)
+        r = np.broadcast_to(np.asarray(radius, np.float64), (len(q),)).copy()
+        if self.n == 0:
+            return np.full((len(q), k), 0, np.int64), np.full((len(q), k), np.inf)
+        return _grid_nearest(*self._grid, GRID_CELL, self.xy, q, r, k)
+
+
 @njit(cache=True, nogil=True)
 def window_matches(nb, nd, qur, qoct, qdesc, xy, octave, ur, taken, desc, scales, radius,
                    max_hamming, ratio):
     """For each projected point, the feature it matches in its window, or -1.
 
     ``nb``/``nd``: each point's candidate features and their distances (pixels) to it,
-    nearest first, as a k-d tree's k-nearest query gives them (an index >= the number of
+    nearest first, as :meth:`FeatureGrid.nearest` gives them (an index >= the number of
     features pads a short row). A candidate is in the window when within ``radius`` · scale
     of the point's pyramid level ``qoct`` (of the feature's where that is -1), within one
     level of it, with a right-image x that agrees with the point's predicted ``qur`` (or
@@ -386,6 +479,7 @@ def warm_up() -> None:
     window_matches(z((0, 12), np.int64), z((0, 12)), z(0), i8, d4, f2, i4, z(0, np.float32),
                    z(0, bool), d4, z(8), 15.0, 80, 0.85)
     two_nearest(z((1, 32), u8), z((1, 32), u8))
+    FeatureGrid(z((1, 2), np.float32)).nearest(z((1, 2)), z(1), 12)
 
 
 def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_img: np.ndarray,

@@ -547,7 +547,7 @@ def _verify(t, p, kf, cand, pts, rejected):
         _count(rejected, "geometry")
         return None
     # more of the group's points, by projection from the verified pose
-    t._tree = None  # the view's own: built for this keyframe's features
+    t._grid = None  # the view's own: built for this keyframe's features
     assoc = t._search_projection(T, fl, kf.ur, pts, mp.desc[pts], t.p.local_radius * 2)
     T2, inl2, assoc = t._pose_from_assoc(T, fl, kf.ur, assoc)
     if inl2.size < p.min_inliers or grid_cells(kf.xy[inl2], cam.width,

@@ -169,7 +169,7 @@ class Localizer:
                 continue
             self.ref_kf = k
             wide = self._local_points()
-            t._tree = None
+            t._grid = None
             assoc = t._search_projection(T, fl, ur, wide, mp.desc[wide], 2 * self.p.local_radius)
             T, inl2, assoc = t._pose_from_assoc(T, fl, ur, assoc)
             if inl2.size < need:
@@ -185,7 +185,7 @@ class Localizer:
         function returning it (read only if this frame needs stereo), or None (one camera)."""
         t0 = time.perf_counter()
         fl, ur = self._features(left, right)
-        self.t._tree = None
+        self.t._grid = None
         res, state = None, LOST
         if self.T_last is not None and len(fl):
             res = self._track(fl, ur)

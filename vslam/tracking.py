@@ -11,7 +11,6 @@ from functools import partial
 
 import cv2
 import numpy as np
-from scipy.spatial import cKDTree
 
 from . import features, pose, triangulate
 from .features import Features, ORBExtractor, ORBParams, stereo_match, two_nearest
@@ -301,7 +300,7 @@ class Tracker:
         self._tracked_peak = (self.last_kf_time, 0)  # (since which keyframe, most tracked)
         self.n_lost = 0
         self.resets = 0
-        self._tree = None  # k-d tree over the current frame's keypoints
+        self._grid = None  # the current frame's keypoints indexed (features.FeatureGrid)
         self.last_frame = None  # (features, point id per feature) of the last tracked frame
         self.n_triangulated = 0  # map points made from two keyframes
         self.n_ba_held = 0  # local BAs solved again with the weak pose prior
@@ -442,11 +441,12 @@ class Tracker:
         if count_visible:
             self.map.visible[pt_ids[idx]] += 1
         scales = self.extract.scales
-        rmax = radius * (scales[pt_octave[idx]] if pt_octave is not None
-                         else scales[-1]).max()
-        if self._tree is None:
-            self._tree = cKDTree(fl.xy)
-        dist, nb = self._tree.query(np.stack([u[idx], v[idx]], 1), k=12, distance_upper_bound=rmax)
+        # each point's 12 nearest features within its widest window (the window rules then
+        # narrow it per feature where the point's level is not known)
+        reach = radius * (scales[pt_octave[idx]] if pt_octave is not None else scales[-1])
+        if self._grid is None:
+            self._grid = features.FeatureGrid(fl.xy)
+        nb, dist = self._grid.nearest(np.stack([u[idx], v[idx]], 1), reach, 12)
         po = (pt_octave[idx].astype(np.int64) if pt_octave is not None
               else np.full(idx.size, -1, np.int64))
         # the window rules, descriptor distances and ratio test over those 12 (numba)
@@ -530,7 +530,7 @@ class Tracker:
         n_loops = len(self.loop.loops) if self.loop is not None else 0
         if self.loop is not None:
             self.loop.poll()  # loops verified, and corrections solved, in the background land here
-        self._tree = None
+        self._grid = None
         info = dict(frame=frame_idx, timestamp=ts, features=len(fl),
                     stereo=int((depth > 0).sum()), keyframe=False)
         if self.loop is not None and len(self.loop.loops) > n_loops:
@@ -777,7 +777,7 @@ class Tracker:
         Every keyframe then refers to the kept points. Returns (added, merged)."""
         p, mp = self.p, self.map
         added = merged = 0
-        saved_tree = self._tree
+        saved_grid = self._grid
         for target in targets:
             cur = mp.resolve(target.point_ids)
             live = (cur >= 0) & mp.alive[np.maximum(cur, 0)]
@@ -786,7 +786,7 @@ class Tracker:
             mine = mine[~np.isin(mine, cur[live])]  # what the target sees already stays
             if mine.size == 0:
                 continue
-            self._tree = None
+            self._grid = None
             assoc = self._search_projection(target.T_wc, Features(target.xy, target.octave,
                                                                   target.desc),
                                             target.ur, mine, mp.desc[mine], p.fuse_radius,
@@ -805,7 +805,7 @@ class Tracker:
                 keep, drop = (q, c) if keep_given or mp.n_obs[q] > mp.n_obs[c] else (c, q)
                 mp.merge(drop, keep)
                 merged += 1
-        self._tree = saved_tree
+        self._grid = saved_grid
         if merged:
             self._apply_merges()
         return added, merged
