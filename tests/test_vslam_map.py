@@ -734,19 +734,26 @@ def test_helper_ba_lands_at_its_frame_and_never_across_a_loop_correction():
 def test_a_keyframe_right_after_one_with_a_ba_gets_none(monkeypatch):
     """``ba_skip_consecutive``: a keyframe made on the very next frame after a keyframe whose
     local BA ran leaves its BA to the keyframe after it, which gets one even when it follows
-    at once; keyframes further apart all get theirs."""
+    at once; keyframes further apart all get theirs. A keyframe whose window gave no problem
+    to solve had no BA: the next one gets its own."""
     from vslam import tracking
     from vslam.map import Map
     from vslam.tracking import Tracker, TrackerParams
     rng = np.random.default_rng(8)
     cam, Pw = _scene(rng, 50)
     frames = [0, 5, 6, 7, 8, 10, 11, 13]
-    for skip, want in ((True, [0, 5, 7, 10, 13]), (False, frames)):
+    monkeypatch.setattr(tracking, "solve_ba", lambda *a, **k: None)  # (a BA that failed)
+    for skip, empty, want in ((True, (), [0, 5, 7, 10, 13]), (False, (), frames),
+                              (True, (5,), [0, 5, 6, 8, 10, 13])):
         solved = []
-        monkeypatch.setattr(tracking, "ba_problem",
-                            lambda kfs, fixed, mp, **kw: solved.append(kfs[-1].frame))
+
+        def problem(kfs, fixed, mp, empty=empty, solved=solved, **kw):
+            solved.append(kfs[-1].frame)
+            return None if kfs[-1].frame in empty else object()  # (solve_ba never reads it)
+        monkeypatch.setattr(tracking, "ba_problem", problem)
         t = Tracker(cam, TrackerParams(loop_closing=False, mapping_after_frames=0,
-                                       triangulate=False, ba_skip_consecutive=skip))
+                                       triangulate=False, ba_skip_consecutive=skip,
+                                       ba_min_parallax_deg=0.0))
         t.map = mp = Map()
         ids = mp.add_points(Pw, np.zeros((len(Pw), 32), np.uint8), 0)
         for k, f in enumerate(frames):

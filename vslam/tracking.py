@@ -686,7 +686,6 @@ class Tracker:
             self._ba_kf_frame = None  # (so the next keyframe gets one, even right after)
             self.n_ba_skipped += 1
             return
-        self._ba_kf_frame = kf.frame
         mp = self.map
         kfs = mp.keyframes
         window_ids = sorted(kf.covisible, key=lambda k: -kf.covisible[k])[:self.p.ba_window - 1]
@@ -713,6 +712,7 @@ class Tracker:
             prob = drop_weak_points(prob, self.p.ba_min_parallax_deg)
             if prob is None:  # nothing the window sees is held well enough to solve for
                 return
+        self._ba_kf_frame = kf.frame  # (a keyframe whose window gave no problem had no BA)
         args = (prob, self.cam, self.inv_sigma2, 8,
                 (self.p.ba_pose_prior_deg, self.p.ba_pose_prior_m, self.p.ba_max_turn_deg)
                 if self.p.ba_pose_prior_deg > 0 else None, self.p.ba_relative_tol,
