@@ -304,6 +304,11 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
         # sequential elimination: with these orderings (a clique per point, then the poses)
         # it is ~12 % faster than multifrontal, same result (KITTI seq1_51's local BAs)
         params.setLinearSolverType("SEQUENTIAL_CHOLESKY")
+        # (tried on 11 KITTI local BAs, 683-747 ms in all here: Gauss-Newton 726 ms, Dogleg
+        # 2121, the EIGEN solvers not in this GTSAM's LM; tcmalloc or jemalloc preloaded: the
+        # same; the points eliminated inside GTSAM's smart factors, the stereo pair as a
+        # two-camera SmartProjectionRigFactor as the wrapper has no stereo one: 493 ms to
+        # build them in Python, 781 to optimise, poses 6-11 mm away with no robust kernel)
     else:
         params.setOrderingType(ordering)
     try:

@@ -246,6 +246,11 @@ class TrackerParams:
     # before, less one; at most 5): KITTI as 1 (0.0265 m), corridor seed 51 after-keyframe
     # frames 31-43 -> 6-7 s, but the frames the BAs then land on 22-29 -> 43-50 s: the two
     # cores are busy either way (frame loop 69.8, 90.4 / 79.0, 67.9 s, alternating runs)
+    # Tried too: the frame the BA lands on matched against the map while the BA solves, the
+    # BA landed after, the pose refitted to the moved points: KITTI ATE 0.0245 -> 0.0964 m
+    # (a search after landing finds ~5 % more matches, points the BA moved into their
+    # windows, and the refit without them lands 1-5 mm off), frame loop 69.2, 78.1 / 70.1,
+    # 75.1 ms a frame with / without: no faster, the cores being busy
 
 
 class Tracker:

@@ -49,6 +49,9 @@ def _band_search(lines, band_sq, x2, oct1, oct2, max_gap, d1, d2):
     xs, ys = x2[:, 0].copy(), x2[:, 1].copy()
     # the band test's outcome per feature as bytes, read back 8 at a time: a line's band
     # holds a few percent of the features, and a zero word skips eight of them at once
+    # (tried: the image-2 features in 16 px cells, each line visiting only the cells its
+    # band reaches: the same matches, but KITTI pairs 1.8 -> 3.9 ms, corridor seed 51's
+    # 0.6 -> 1.3: this loop vectorises, the walk over cells does not)
     n_words = (n2 + 7) // 8
     near = np.zeros(8 * n_words, np.uint8)  # (the padding stays 0: never in a band)
     words = near.view(np.uint64)
