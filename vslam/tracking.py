@@ -149,6 +149,10 @@ class TrackerParams:
     # seed 51 0.250 -> 0.188 (its lap 1 0.078 -> 0.064), seed 9's lap 1 0.248 -> 0.242;
     # living room 3 laps, office 1 lap, seed 71 and seed 31's lap 1 the same. With loop
     # closing: 0.007-0.018 m (office seed 41 0.051), as run-to-run noise moves them anyway
+    # Tried: skipping a keyframe's BA within 2 / 3 frames of the last one given a BA (14-15
+    # skipped): KITTI seq1_51 0.0245 -> 0.085 / 0.088 m, 59 -> 68 / 48 ms a frame (one run
+    # each); started 1, 2, 3, 4, 6 frames later 0.088, 0.077, 0.078, 0.073, 0.071 -> (2)
+    # 0.088, 0.082, 0.089, 0.069, 0.067 m; faster, but worse than ORB-SLAM3 on seq1_51
     ba_min_parallax_deg: float = 1.0  # local BA leaves out points seen only monocularly
     # whose rays are under this many degrees apart (0 = keep all): their depth is all but
     # free, LM rejects try after try on them, and they tell the poses little. Lap 1 without
