@@ -21,6 +21,8 @@ t_err beside the first run's table. ORB-SLAM3 varies from run to run by itself (
 our runs without loops are deterministic, so ours' runs 2 … N each drop a random 1.2 % of the
 stereo matches (seeded by the run's number): on sequences this short, any perturbation that
 small moves a trajectory's error by up to ±20 %, and one run is one draw of that.
+``--later-starts 1,2,4`` also runs each sequence started that many frames later: where a run
+starts is another such draw (a young map's stereo self-calibration reads from it).
 """
 from __future__ import annotations
 
@@ -138,6 +140,28 @@ def first_lap_folder(seq_dir: Path, parent: Path):
     for name in ("poses.txt", "times.txt"):
         lines = (seq_dir / name).read_text().splitlines()[:n]
         (out / name).write_text("\n".join(lines) + "\n")
+    (out / "calib.txt").write_text((seq_dir / "calib.txt").read_text())
+    return out
+
+
+def later_start_folder(seq_dir: Path, parent: Path, k: int):
+    """``seq_dir`` (a KITTI-layout folder) started ``k`` frames later, as a sequence of its own
+    (PARENT/NAME_fromK, or PARENT/NAME_fromK/kitti for a render's kitti/ folder: links to its
+    images from frame k on, renumbered from 0, and poses.txt and times.txt from line k on).
+    A young map's errors depend on where it starts (the stereo self-calibration reads its
+    offset from it), so one start frame is one draw."""
+    name = seq_dir.parent.name if seq_dir.name == "kitti" else seq_dir.name
+    out = parent / f"{name}_from{k}"
+    if seq_dir.name == "kitti":
+        out = out / "kitti"
+    for d in ("image_0", "image_1"):
+        (out / d).mkdir(parents=True)
+        for i, f in enumerate(sorted((seq_dir / d).iterdir())[k:]):
+            (out / d / f"{i:06d}{f.suffix}").symlink_to(f.resolve())
+    for name in ("poses.txt", "times.txt"):
+        if (seq_dir / name).is_file():
+            lines = (seq_dir / name).read_text().splitlines()[k:]
+            (out / name).write_text("\n".join(lines) + "\n")
     (out / "calib.txt").write_text((seq_dir / "calib.txt").read_text())
     return out
 
@@ -293,6 +317,9 @@ def main(argv=None) -> int:
     p.add_argument("--first-lap-alone", action="store_true",
                    help="also run each rendered multi-lap sequence's first lap by itself (a "
                         "one-lap route: no later lap's loops correct its drift)")
+    p.add_argument("--later-starts", metavar="K,K,...", default="",
+                   help="also run each sequence started K frames later, for each K (how much "
+                        "its figures depend on the start frame)")
     p.add_argument("--replot", metavar="JSON",
                    help="only draw OUT/bench_vslam.png again from an earlier bench_vslam.json")
     args = p.parse_args(argv)
@@ -322,13 +349,20 @@ def main(argv=None) -> int:
     from vslam.fileio import write_json
     lengths = [float(x) for x in args.lengths.split(",")]
     rows = []
-    laps_dir = tempfile.TemporaryDirectory(prefix="bench_lap1_")
+    laps_dir = tempfile.TemporaryDirectory(prefix="bench_more_")  # first laps, later starts
     sequences = []  # each given one, followed by its first lap alone where asked and rendered
+    try:
+        later = [int(k) for k in args.later_starts.split(",") if k.strip()]
+    except ValueError:
+        p.error(f"--later-starts: give frame counts, e.g. 1,2,4 (not {args.later_starts!r})")
+    if any(k < 1 for k in later):
+        p.error("--later-starts: each start must be at least 1 frame later")
     for s in args.sequences:
         sequences.append(s)
         one = first_lap_folder(Path(s), Path(laps_dir.name)) if args.first_lap_alone else None
         if one is not None:
             sequences.append(str(one))
+        sequences += [str(later_start_folder(Path(s), Path(laps_dir.name), k)) for k in later]
     for s in sequences:
         sd = Path(s)
         row = dict(sequence=str(sd))
