@@ -47,7 +47,11 @@ Nor (December 2026, as the median over points) did: points whose observers sprea
 across the viewing ray; depths triangulated from the left images alone (KITTI from every start
 +0.05…+0.29, corridors −0.07…+0.14); and the offset that minimises a full BA's robust cost over
 all stereo observations (KITTI +0.14…+0.20 from every start, but corridors +0.04…+0.23, rooms
-and offices −0.22…+0.07).
+and offices −0.22…+0.07). Nor (S34) did more samples before the reading, 2000 / 3000 / 5000
+(``TrackerParams.disparity_offset_samples``; read at frames 15-21 / 21-26 / 32-38): KITTI
+started 1-6 frames later reads +0.045…+0.069 / +0.066…+0.077 / +0.051…+0.074, seq1_51 itself
++0.103 / +0.101 / +0.075, whose ATE without loop closing, 0.0245 m read at frame 12, becomes
+0.039 / 0.046 / 0.059: an offset applied later helps less.
 """
 from __future__ import annotations
 
