@@ -450,8 +450,9 @@ class Tracker:
         if count_visible:
             self.map.visible[pt_ids[idx]] += 1
         scales = self.extract.scales
-        # each point's 12 nearest features within its widest window (the window rules then
-        # narrow it per feature where the point's level is not known)
+        # each point's 12 nearest features within its window: at its level's radius, or,
+        # where its level is not known, the widest one (the window rules then narrow it to
+        # each feature's level)
         reach = radius * (scales[pt_octave[idx]] if pt_octave is not None else scales[-1])
         if self._grid is None:
             self._grid = features.FeatureGrid(fl.xy)
