@@ -125,6 +125,21 @@ def lap1_frames(seq_dir: Path):
     return None
 
 
+def _frames_folder(seq_dir: Path, out: Path, start: int, stop=None) -> Path:
+    """OUT as a KITTI-layout sequence of ``seq_dir``'s frames start … stop-1: links to their
+    images, renumbered from 0, those lines of poses.txt and times.txt, and calib.txt."""
+    for d in ("image_0", "image_1"):
+        (out / d).mkdir(parents=True)
+        for i, f in enumerate(sorted((seq_dir / d).iterdir())[start:stop]):
+            (out / d / f"{i:06d}{f.suffix}").symlink_to(f.resolve())
+    for name in ("poses.txt", "times.txt"):
+        if (seq_dir / name).is_file():
+            lines = (seq_dir / name).read_text().splitlines()[start:stop]
+            (out / name).write_text("\n".join(lines) + "\n")
+    (out / "calib.txt").write_text((seq_dir / "calib.txt").read_text())
+    return out
+
+
 def first_lap_folder(seq_dir: Path, parent: Path):
     """A rendered multi-lap sequence's first lap as a sequence of its own (PARENT/NAME_lap1/
     kitti: links to its first lap's images, that many lines of poses.txt and times.txt), or
@@ -132,16 +147,7 @@ def first_lap_folder(seq_dir: Path, parent: Path):
     n = lap1_frames(seq_dir)
     if n is None:
         return None
-    out = parent / f"{seq_dir.parent.name}_lap1" / "kitti"
-    for d in ("image_0", "image_1"):
-        (out / d).mkdir(parents=True)
-        for f in sorted((seq_dir / d).iterdir())[:n]:
-            (out / d / f.name).symlink_to(f.resolve())
-    for name in ("poses.txt", "times.txt"):
-        lines = (seq_dir / name).read_text().splitlines()[:n]
-        (out / name).write_text("\n".join(lines) + "\n")
-    (out / "calib.txt").write_text((seq_dir / "calib.txt").read_text())
-    return out
+    return _frames_folder(seq_dir, parent / f"{seq_dir.parent.name}_lap1" / "kitti", 0, n)
 
 
 def later_start_folder(seq_dir: Path, parent: Path, k: int):
@@ -152,18 +158,7 @@ def later_start_folder(seq_dir: Path, parent: Path, k: int):
     offset from it), so one start frame is one draw."""
     name = seq_dir.parent.name if seq_dir.name == "kitti" else seq_dir.name
     out = parent / f"{name}_from{k}"
-    if seq_dir.name == "kitti":
-        out = out / "kitti"
-    for d in ("image_0", "image_1"):
-        (out / d).mkdir(parents=True)
-        for i, f in enumerate(sorted((seq_dir / d).iterdir())[k:]):
-            (out / d / f"{i:06d}{f.suffix}").symlink_to(f.resolve())
-    for name in ("poses.txt", "times.txt"):
-        if (seq_dir / name).is_file():
-            lines = (seq_dir / name).read_text().splitlines()[k:]
-            (out / name).write_text("\n".join(lines) + "\n")
-    (out / "calib.txt").write_text((seq_dir / "calib.txt").read_text())
-    return out
+    return _frames_folder(seq_dir, out / "kitti" if seq_dir.name == "kitti" else out, k)
 
 
 def run_ours(seq_dir: Path, lengths, loops: bool, max_frames=None, perturb=None):
