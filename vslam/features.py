@@ -17,6 +17,8 @@ import cv2
 import numpy as np
 from numba import njit
 
+from .runs import rank_in_runs
+
 def hamming(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamming distances between descriptor arrays broadcast against each other (…×32 uint8)."""
     a = np.ascontiguousarray(a).view(np.uint64)  # 4 words per descriptor
@@ -115,9 +117,8 @@ class ORBExtractor:
                 + np.minimum((xy[:, 0] * gx / W).astype(int), gx - 1))
         # rank of each corner inside its cell by response; keep a fair share per cell first
         order = np.lexsort((-resp, cell))
-        starts = np.r_[0, np.flatnonzero(np.diff(cell[order])) + 1]
         rank = np.empty(len(order), int)
-        rank[order] = np.arange(len(order)) - np.repeat(starts, np.diff(np.r_[starts, len(order)]))
+        rank[order] = rank_in_runs(cell[order])[0]
         # round robin over cells: every cell's best corner, then every cell's second best, ...
         key = rank * 1e9 - resp
         pick = np.sort(np.argsort(key)[:p.n_features])

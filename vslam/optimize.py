@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .geometry import inv_pose, rigid, rotation_angle
+from .runs import rank_in_runs, run_starts
 
 CHI2_STEREO = 7.815  # 95 % of chi² with 3 degrees of freedom
 CHI2_MONO = 5.991  # 2 degrees of freedom
@@ -161,13 +162,9 @@ def thin_observations(prob: BAProblem, max_per_point: int) -> BAProblem | None:
     eliminating a point grows with the square of its observations: a corridor's much-fused
     points reach a hundred and more."""
     order = np.lexsort((prob.kf, prob.pid))
-    pid = prob.pid[order]
-    starts = np.r_[0, np.flatnonzero(np.diff(pid)) + 1]
-    n = np.diff(np.r_[starts, pid.size])
-    rank = np.arange(pid.size) - np.repeat(starts, n)
-    n = np.repeat(n, n)
+    rank, n = rank_in_runs(prob.pid[order])
     m = max_per_point
-    keep = np.zeros(pid.size, bool)
+    keep = np.zeros(order.size, bool)
     keep[order] = (n <= m) | ((rank + 1) * m // n > rank * m // n)
     return _keep_observations(prob, keep)
 
@@ -266,7 +263,7 @@ def solve_ba(prob: BAProblem, cam, inv_sigma2_levels: np.ndarray,
     group = prob.kf[mono] * len(inv_sigma2_levels) + prob.level[mono]
     by_group = np.argsort(group, kind="stable")
     mono, group = mono[by_group], group[by_group]
-    cuts = np.r_[0, np.flatnonzero(np.diff(group)) + 1, mono.size]
+    cuts = np.r_[run_starts(group), mono.size]
     pid_f = prob.pid.astype(np.float64)
     for a, b in zip(cuts[:-1], cuts[1:]):
         o = mono[a:b]

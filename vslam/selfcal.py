@@ -57,6 +57,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .runs import run_starts
+
 
 def disparity_residuals(keyframes, mp, cam, max_disparity: float, min_span_baselines: float,
                         max_reprojection_px: float = 1.5):
@@ -83,7 +85,7 @@ def disparity_residuals(keyframes, mp, cam, max_disparity: float, min_span_basel
     C_all = np.concatenate(centres)[order]
     span = np.zeros(mp.n_points)
     if pid_all.size:
-        starts = np.r_[0, np.flatnonzero(np.diff(pid_all)) + 1]
+        starts = run_starts(pid_all)
         box = np.maximum.reduceat(C_all, starts) - np.minimum.reduceat(C_all, starts)
         span[pid_all[starts]] = np.linalg.norm(box, axis=1) / cam.baseline
     out, out_pid = [], []
