@@ -518,7 +518,16 @@ def stereo_match(left: Features, right: Features, left_img: np.ndarray, right_im
     1-5 and its median error is 0.14-0.17 px, against 0.00-0.01 px and 0.08 px with the mean.
     On KITTI seq1_51 the mean gives disparities 0.05-0.10 px larger at levels 2-4. The
     occlusion check's half windows keep the centre rule either way. Off by default: the
-    trajectories are better on some sequences, worse on others (see ``TrackerParams``)."""
+    trajectories are better on some sequences, worse on others (see ``TrackerParams``).
+
+    The windows are compared at level 0 whatever the corner's pyramid level. Measured and left
+    out (S35): ORB-SLAM's way, at the corner's own level (disparity = scale × the level's):
+    3-5 % more matches, but a median error against rendered depth of 0.20-0.25 px instead of
+    0.15-0.17, and odometry worse on six of seven renders (ATE without loop closing: living
+    room 3 laps 0.063 → 0.084 m, office 0.087 → 0.141, corridor seed 9 0.338 → 0.426, seed 51
+    0.223 → 0.302, office seed 41 0.304 → 0.383, living room seed 71 0.036 → 0.044; seed 31
+    as before); KITTI seq1_51 0.0245 → 0.037 m, started 1-6 frames later 0.071-0.088 →
+    0.039-0.075."""
     n = len(left)
     ur = np.full(n, -1.0, np.float32)
     depth = np.zeros(n, np.float32)

@@ -52,6 +52,16 @@ and offices −0.22…+0.07). Nor (S34) did more samples before the reading, 200
 started 1-6 frames later reads +0.045…+0.069 / +0.066…+0.077 / +0.051…+0.074, seq1_51 itself
 +0.103 / +0.101 / +0.075, whose ATE without loop closing, 0.0245 m read at frame 12, becomes
 0.039 / 0.046 / 0.059: an offset applied later helps less.
+Why a young map reads ~0 from those starts (S35): forward motion gives many far points too
+little parallax for the BA to move their depth off the stereo depth they started at, so their
+residuals are ~0 and the median sits among them. Reading only points whose observers' rays are
+at least 2° apart (1000 samples, read at frames 11-16) lifts every KITTI start over the
+threshold, +0.12…+0.19 (seq1_51 +0.195), ATE without loop closing from 1-6 frames later
+0.071-0.088 → 0.022-0.037 m, but seq1_51 itself 0.0245 → 0.044, and the renders' map errors
+read as offsets just as before: corridor seed 51 +0.148 (applied; loop-closed ATE 0.009 →
+0.028 m), living room seed 31 −0.089 (applied; 0.010 → 0.014), corridor seed 9 +0.075 (at the
+threshold). With 2000 samples (frames 21-26) KITTI's starts read +0.13…+0.15 and give
+0.040-0.057 m. Neither separates them; measured and left out.
 """
 from __future__ import annotations
 

@@ -111,7 +111,12 @@ class TrackerParams:
     # baselines are monocular factors: a fraction of a pixel of disparity error is a large
     # depth error there; 0 = stereo for all. Lap ATE measured for 0 / 40 / 20: KITTI seq1_51
     # 0.144 / 0.088 / 0.046 m, corridor 0.67 / 0.22 / 0.20, living room 0.044 / 0.043 / 0.038,
-    # office 0.063 / 0.129 / 0.105, 320×240 two laps with loops 0.098 / 0.075 / 0.130
+    # office 0.063 / 0.129 / 0.105, 320×240 two laps with loops 0.098 / 0.075 / 0.130.
+    # Again (S35, without loop closing), 40 / 30 / 25 / 20 / 12: KITTI seq1_51 0.0245 / 0.044
+    # / 0.022 / 0.031 / 0.059 m, started 1-6 frames later 0.071-0.088 / 0.074-0.098 /
+    # 0.077-0.099 / 0.046-0.070 / 0.021-0.089 (trajectory length 0.44 % / - / - / 0.32 % /
+    # -0.25 % off, from 6 frames later; ORB-SLAM3 0.20 %); living room 3 laps 0.063 / - / - /
+    # 0.174, office 0.087 / - / - / 0.165
     ba_max_turn_deg: float = 1.0  # local BA turning a free keyframe further: solved again ...
     ba_pose_prior_deg: float = 1.0  # ... with a weak prior on the free poses (0 = never) ...
     ba_pose_prior_m: float = 0.1  # ... sigmas in degrees and metres. Lap-1 ATE without / with
