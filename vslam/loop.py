@@ -48,7 +48,12 @@ from .worker import SolverProcess
 @dataclass
 class LoopParams:
     min_kf_gap: int = 15  # candidates are at least this many keyframes older
-    min_age_s: float = 10.0  # ... and this many seconds older
+    min_age_s: float = 10.0  # ... and this many seconds older. Every keyframe is looked at,
+    # also right after a loop closed. Measured (S35): ORB-SLAM2's 10 keyframes' wait after
+    # each loop, with loops, whole run: corridor seed 9 73 -> 15 loops, ATE 0.0142 -> 0.0128 m,
+    # 59.2 -> 55.5 ms a frame (pose graphs 8.8 -> 1.6 s, but the final global BA 19.9 -> 24.2
+    # s); corridor seed 51 0.009 -> 0.0084; living room 3 laps 0.011 -> 0.022 (ORB-SLAM3
+    # 0.022), seeds 31 / 71 and office seed 41 0.010 / 0.009 / 0.052 -> 0.011 / 0.010 / 0.057
     n_candidates: int = 3
     min_matches: int = 30
     min_inliers: int = 50

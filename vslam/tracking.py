@@ -228,7 +228,9 @@ class TrackerParams:
     # 0.0136 m in 8.9 / - / 8.5 s; corridor seed 51 0.0141 / 0.0141 / 0.0142 m (another of
     # its maps: 0.0087 / - / - / 0.0102 / 0.0124, hence not lower); office seed 41 0.0512 /
     # 0.0512 / 0.0513 (another: 0.0471 / - / - / 0.0471 / 0.0506); living room seeds 31, 71
-    # and 3 laps: no point seen more than 30 times
+    # and 3 laps: no point seen more than 30 times. Tried (S35): points seen twice left out
+    # of it (moved with their first observer): living room seed 31 13.5 % of the
+    # observations, 1.85 -> 1.53 s, corridor seed 9 4.6 %: too little to keep
     global_ba_max_depth_baselines: float = 1000.0  # points further away are left out of it
     global_ba_lambda_min: float = 1e-6  # its LM damping never goes lower. Marquardt's
     # damping scales with the Hessian's diagonal, so a floor of 1e-4 held back the map's
