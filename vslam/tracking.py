@@ -131,6 +131,10 @@ class TrackerParams:
     min_inliers: int = 20
     local_keyframes: int = 12  # keyframes whose points form the local map
     ba_window: int = 7  # keyframes optimised in local BA (their other observers are held fixed)
+    # Measured (S35, KITTI without loop closing), 5 / 7 / 10: seq1_51 ATE 0.0275 / 0.0245 /
+    # 0.0238 m, started 1-6 frames later 0.075-0.084 / 0.071-0.088 / 0.071-0.087; 5 took
+    # 51-64 ms a frame against 7's 56-74 (three alternating pairs): no clear gain, and
+    # ORB-SLAM3's frame loop there is ~46 ms; the renders were not measured
     ba_lambda_min: float = 0.0  # the smallest damping local BA's LM may use (0 = GTSAM's
     # 1e-5 floor). 0.1 cuts the rejected tries far mono points of little parallax cause: lap 1
     # without loops, 0 / 0.1: corridor ATE 0.309 / 0.191 m and 418 / 350 ms a frame, living
