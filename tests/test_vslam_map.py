@@ -316,6 +316,26 @@ def test_local_bundle_adjustment_converges_to_truth():
     assert pts_after < 0.5 * pts_before
 
 
+def test_bundle_adjustment_with_stereo_observations_only():
+    """A problem without a single monocular observation (no batch of projection factors to
+    add) solves as any other: the poses come back to the truth."""
+    from vslam.map import Map
+    from vslam.optimize import _keep_observations, apply_ba, ba_problem, solve_ba
+    rng = np.random.default_rng(1)
+    cam, Pw = _scene(rng, 300)
+    mp = Map()
+    truth = _arc(4, 0.03, 0.3, 0.2)
+    _, kfs = _drifted_keyframes(mp, cam, Pw, truth, rng)
+    prob = ba_problem(kfs, {0}, mp)
+    prob = _keep_observations(prob, prob.ur >= 0)
+    assert prob.kf.size > 0 and (prob.ur >= 0).all()
+    res = solve_ba(prob, cam, np.ones(8), 20)
+    assert res is not None
+    apply_ba(prob, res, mp, kfs)
+    err = np.mean([np.linalg.norm(k.T_wc[:3, 3] - t[:3, 3]) for k, t in zip(kfs, truth)])
+    assert err < 0.01
+
+
 def test_bundle_adjustment_orderings_reach_the_same_optimum():
     """Points eliminated first (the Schur complement, local BA's default; with the poses in
     COLAMD's order, global BA's) and GTSAM's METIS and COLAMD orderings solve the same
