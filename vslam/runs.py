@@ -1,7 +1,8 @@
 """Runs of equal values in a sorted array: where each starts, and each element's rank in its
-run. The grouping idiom that the feature grid (corners per cell), the BA problem builder
-(observations per point, factors per keyframe and level) and the self-calibration (observers
-per point) share."""
+run. The grouping idiom that the ORB extractor's cell grid (corners per cell), the BA code
+(observations per point when thinned, monocular factors per keyframe and level) and the
+self-calibration (observers per point) share (not ``features.FeatureGrid``, the projection
+search's index, which buckets by a counting sort of its own in numba)."""
 from __future__ import annotations
 
 import numpy as np
