@@ -357,6 +357,12 @@ def main(argv=None) -> int:
         one = first_lap_folder(Path(s), Path(laps_dir.name)) if args.first_lap_alone else None
         if one is not None:
             sequences.append(str(one))
+        if later:
+            images = Path(s) / "image_0"
+            n = sum(1 for _ in images.iterdir()) if images.is_dir() else 0
+            if max(later) > n - 3:  # (trajectory alignment needs 3 poses)
+                p.error(f"--later-starts: {s} has {n} frames{'' if n else ' (no image_0/)'}; "
+                        f"a start {max(later)} frames later leaves under 3")
         sequences += [str(later_start_folder(Path(s), Path(laps_dir.name), k)) for k in later]
     for s in sequences:
         sd = Path(s)
